@@ -1,0 +1,5 @@
+"""``python -m codesign_bo`` runs the command line."""
+
+from .cli import main
+
+main()
