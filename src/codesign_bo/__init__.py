@@ -7,12 +7,17 @@
 
 from __future__ import annotations
 
+from .bo.optimizer import BatchBayesianOptimizer
+from .bo.stopping import ConvergenceRule, StopStatus
 from .errors import CodesignError, InvalidInputError, ParameterError, StateError
 from .space import Parameter, Space
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "BatchBayesianOptimizer",
+    "ConvergenceRule",
+    "StopStatus",
     "CodesignError",
     "InvalidInputError",
     "Parameter",

@@ -1,0 +1,617 @@
+"""Batch Bayesian optimization with local penalization (paper Algorithms 2 and 3).
+
+:class:`BatchBayesianOptimizer` minimizes a cost ``J`` over a :class:`~codesign_bo.space.Space`
+by asking for batches of designs and being told their costs.  Inside, it maximizes the reward
+``R = -J`` (Eq. 4) in the unit cube: a GP (Eq. 5 to 11, :mod:`.surrogate`), log expected
+improvement (Eq. 12 to 15, :mod:`.acquisition`) and local penalization (Eq. 16 to 23,
+:mod:`.penalization`) choose each batch greedily; the convergence rule of Eq. 24
+(:mod:`.stopping`) says when to stop.
+
+>>> from codesign_bo import Space, BatchBayesianOptimizer
+>>> space = Space({"x": (-1.0, 2.0)})
+>>> opt = BatchBayesianOptimizer(space, batch_size=2, seed=0)
+>>> for _ in range(4):
+...     designs = opt.ask()
+...     opt.tell(designs, [(d["x"] - 0.5) ** 2 for d in designs])
+>>> design, cost = opt.best
+>>> abs(design["x"] - 0.5) < 0.1
+True
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from botorch.optim import optimize_acqf
+
+from ..errors import InvalidInputError, StateError
+from ..space import Space
+from .acquisition import log_expected_improvement
+from .penalization import LocalPenalization, estimate_lipschitz, estimate_max
+from .stopping import ConvergenceRule, StopStatus
+from .surrogate import Kernel, fit_gp, gp_hyperparameters, log_marginal_likelihood
+
+__all__ = ["BatchBayesianOptimizer", "BatchRecord", "Evaluation"]
+
+#: Two unit-cube points closer than this are the same design (used to match results to asks).
+MATCH_TOL = 1e-9
+
+STATUSES = ("pending", "complete", "failed")
+
+
+@dataclass
+class Evaluation:
+    """One asked design and what became of it."""
+
+    id: int
+    iteration: int
+    index: int
+    design: dict[str, float]
+    kind: str  # "initial", "space-filling", "penalized" or "external"
+    status: str = "pending"
+    cost: float | None = None
+    reason: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class BatchRecord:
+    """Why a batch was chosen: the estimates of Eq. 22 and 23 and each point's penalizer.
+
+    ``radii[k]`` and ``widths[k]`` are ``r_k = (R_M - mu(p_k)) / L`` (clamped at 0) and
+    ``s_k = sigma(p_k) / L`` of batch point ``k`` as a penalization center (unit-cube lengths);
+    ``pending_radii`` are those of the points still under evaluation when the batch was built.
+    ``gp`` holds the fitted hyperparameters (Eq. 8) and how the fit was started.
+    """
+
+    iteration: int
+    kind: str
+    designs: list[dict[str, float]]
+    L: float | None = None
+    L_floor: float | None = None
+    R_M: float | None = None
+    radii: list[float] = field(default_factory=list)
+    widths: list[float] = field(default_factory=list)
+    pending_radii: list[float] = field(default_factory=list)
+    log_acquisition: list[float] = field(default_factory=list)
+    n_observations: int = 0
+    wall_time_s: float = 0.0
+    gp: dict[str, Any] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _seed_for(seed: int, iteration: int) -> int:
+    return int(np.random.SeedSequence([int(seed), int(iteration)]).generate_state(1)[0])
+
+
+class BatchBayesianOptimizer:
+    """Ask/tell batch Bayesian optimization with local penalization; minimizes a cost.
+
+    Parameters
+    ----------
+    space:
+        The design space (named parameters with bounds).
+    batch_size:
+        Designs per batch (the paper's ``n_b``); ``ask()`` returns this many after initialization.
+    seed:
+        Fixes every random choice: the same seed and the same results give the same batches.
+    n_initial:
+        Space-filling (scrambled Sobol) designs of the first call to ``ask()`` (Algorithm 2,
+        line 2: two by default).
+    kernel:
+        ``"se"`` (squared exponential ARD, Eq. 7) or ``"matern52"``.
+    noise_free:
+        Declare evaluations exact: the GP noise is fixed tiny instead of learned.
+    convergence:
+        The stopping rule (Eq. 24 and budgets) used by :meth:`status`.
+    num_restarts, raw_samples:
+        Effort of the acquisition optimizer (``botorch.optim.optimize_acqf``).
+    min_distance:
+        Unit-cube distance under which a suggestion counts as a duplicate of an observed,
+        failed or pending design; duplicates are never suggested.
+    """
+
+    def __init__(
+        self,
+        space: Space,
+        batch_size: int = 1,
+        *,
+        seed: int = 0,
+        n_initial: int = 2,
+        kernel: Kernel = "se",
+        noise_free: bool = False,
+        convergence: ConvergenceRule | None = None,
+        num_restarts: int = 6,
+        raw_samples: int = 256,
+        min_distance: float = 1e-6,
+    ) -> None:
+        if not isinstance(space, Space):
+            raise InvalidInputError("space", f"expected a Space, got {type(space).__name__}")
+        for name, value, lo in (
+            ("batch_size", batch_size, 1),
+            ("n_initial", n_initial, 1),
+            ("num_restarts", num_restarts, 1),
+            ("raw_samples", raw_samples, 1),
+        ):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < lo:
+                raise InvalidInputError(name, f"must be an integer >= {lo}, got {value!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise InvalidInputError("seed", f"must be a non-negative integer, got {seed!r}")
+        if kernel not in ("se", "matern52"):
+            raise InvalidInputError("kernel", f"must be 'se' or 'matern52', got {kernel!r}")
+        if not (min_distance >= 0 and math.isfinite(min_distance)):
+            raise InvalidInputError(
+                "min_distance", f"must be a non-negative number, got {min_distance!r}"
+            )
+        self.space = space
+        self.batch_size = int(batch_size)
+        self.seed = int(seed)
+        self.n_initial = int(n_initial)
+        self.kernel = kernel
+        self.noise_free = bool(noise_free)
+        self.convergence = convergence if convergence is not None else ConvergenceRule()
+        self.num_restarts = int(num_restarts)
+        self.raw_samples = int(raw_samples)
+        self.min_distance = float(min_distance)
+        self._evals: list[Evaluation] = []
+        self._batches: list[BatchRecord] = []
+        self.model_ = None
+
+    # ------------------------------------------------------------------ state views
+    @property
+    def iteration(self) -> int:
+        """Number of batches asked so far."""
+        return len(self._batches)
+
+    @property
+    def history(self) -> list[dict[str, Any]]:
+        """Every evaluation (pending, complete or failed) as plain dicts, in ask order."""
+        return [e.to_dict() for e in self._evals]
+
+    @property
+    def batches(self) -> list[dict[str, Any]]:
+        """Every batch with the diagnostics that explain it (see :class:`BatchRecord`)."""
+        return [b.to_dict() for b in self._batches]
+
+    @property
+    def pending(self) -> list[dict[str, float]]:
+        """Designs asked but not yet told."""
+        return [dict(e.design) for e in self._evals if e.status == "pending"]
+
+    @property
+    def n_complete(self) -> int:
+        return sum(e.status == "complete" for e in self._evals)
+
+    @property
+    def best(self) -> tuple[dict[str, float], float]:
+        """The best (lowest-cost) design observed and its cost."""
+        done = [e for e in self._evals if e.status == "complete"]
+        if not done:
+            raise StateError("no cost has been told yet, so there is no best design")
+        e = min(done, key=lambda e: (e.cost, e.id))
+        return dict(e.design), float(e.cost)  # type: ignore[arg-type]
+
+    def best_per_iteration(self) -> list[float]:
+        """Best cost up to each finished iteration (the sequence Eq. 24 is applied to).
+
+        An iteration is finished when none of its designs is pending; the list covers the
+        finished iterations from the first one with a result up to the first unfinished one.
+        """
+        out: list[float] = []
+        best = math.inf
+        for it in range(self.iteration):
+            evs = [e for e in self._evals if e.iteration == it]
+            if any(e.status == "pending" for e in evs):
+                break
+            for e in evs:
+                if e.status == "complete":
+                    best = min(best, float(e.cost))  # type: ignore[arg-type]
+            if math.isfinite(best):
+                out.append(best)
+        return out
+
+    def status(self) -> StopStatus:
+        """Apply the convergence rule (Eq. 24) and the budgets to the finished iterations."""
+        n_eval = sum(e.status != "pending" for e in self._evals)
+        return self.convergence.check(self.best_per_iteration(), n_evaluations=n_eval)
+
+    # ------------------------------------------------------------------ ask
+    def ask(
+        self, n: int | None = None, pending: Sequence[Mapping[str, float]] | None = None
+    ) -> list[dict[str, float]]:
+        """Return the next batch of ``n`` designs (default ``batch_size``).
+
+        The first call, while nothing has been told, returns the ``n_initial`` space-filling
+        designs (unless ``n`` is given).  Later calls fit the GP to the completed evaluations
+        and build the batch greedily by local penalization; designs asked earlier and not yet
+        told, plus any extra ``pending`` designs given here (for instance being evaluated
+        elsewhere), are penalization centers.  Asked designs stay pending until told.
+        """
+        if n is not None and (isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1):
+            raise InvalidInputError("n", f"must be None or an integer >= 1, got {n!r}")
+        extra = [self.space.validate(p, field="pending") for p in (pending or [])]
+        t0 = time.perf_counter()
+        iteration = self.iteration
+        seed = _seed_for(self.seed, iteration)
+        complete = [e for e in self._evals if e.status == "complete"]
+        if not complete:
+            if n is None:
+                n = self.n_initial if not self._evals else self.batch_size
+            kind = "initial" if not self._evals else "space-filling"
+            X_new = self._space_filling(int(n), extra)
+            record = BatchRecord(iteration, kind, [])
+        else:
+            n = self.batch_size if n is None else int(n)
+            kind = "penalized"
+            X_new, record = self._penalized_batch(int(n), complete, extra, seed, iteration)
+        designs = [self.space.from_unit(x.numpy()) for x in X_new]
+        record.designs = [dict(d) for d in designs]
+        record.wall_time_s = time.perf_counter() - t0
+        record.n_observations = len(complete)
+        self._batches.append(record)
+        for k, d in enumerate(designs):
+            self._evals.append(Evaluation(len(self._evals), iteration, k, dict(d), kind))
+        return [dict(d) for d in designs]
+
+    def _unit(self, designs: Sequence[Mapping[str, float]]) -> torch.Tensor:
+        if not designs:
+            return torch.zeros(0, self.space.dim, dtype=torch.float64)
+        return torch.tensor(self.space.to_unit(list(designs)), dtype=torch.float64).reshape(
+            -1, self.space.dim
+        )
+
+    def _taken(self, extra: Sequence[Mapping[str, float]]) -> torch.Tensor:
+        """Every design a suggestion must not duplicate: observed, failed, pending, extra pending."""
+        return torch.cat([self._unit([e.design for e in self._evals]), self._unit(extra)])
+
+    def _is_new(self, x: torch.Tensor, taken: torch.Tensor) -> bool:
+        if taken.numel() == 0:
+            return True
+        return bool((taken - x).norm(dim=-1).min() > self.min_distance)
+
+    def _space_filling(self, n: int, extra: Sequence[Mapping[str, float]]) -> list[torch.Tensor]:
+        n_before = sum(e.kind in ("initial", "space-filling") for e in self._evals)
+        engine = torch.quasirandom.SobolEngine(self.space.dim, scramble=True, seed=self.seed)
+        if n_before:
+            engine.fast_forward(n_before)
+        taken = self._taken(extra)
+        out: list[torch.Tensor] = []
+        while len(out) < n:
+            x = engine.draw(1, dtype=torch.float64)[0]
+            if self._is_new(x, taken):
+                out.append(x)
+                taken = torch.cat([taken, x[None]])
+        return out
+
+    def _fit(self, X: torch.Tensor, R: torch.Tensor) -> tuple[Any, dict[str, Any]]:
+        """Fit the GP, warm-started from the last batch's hyperparameters.
+
+        A cold fit from the priors' modes is also made whenever the data have doubled
+        since the last cold fit (so at most logarithmically many), and the fit with the higher
+        marginal likelihood is kept.  Everything depends only on the stored history, so a
+        rebuilt optimizer fits exactly what the original would have.
+        """
+        prev = next((b.gp for b in reversed(self._batches) if b.gp), None)
+        n = int(X.shape[0])
+        fits = []
+        if prev is not None:
+            fits.append(
+                (
+                    "warm",
+                    fit_gp(
+                        X,
+                        R,
+                        kernel=self.kernel,
+                        noise_free=self.noise_free,
+                        init=prev["hyperparameters"],
+                    ),
+                )
+            )
+        cold_n = prev["cold_fit_n"] if prev is not None else 0
+        if prev is None or n >= 2 * cold_n:
+            fits.append(("cold", fit_gp(X, R, kernel=self.kernel, noise_free=self.noise_free)))
+            cold_n = n
+        scored = [(log_marginal_likelihood(m), i, how, m) for i, (how, m) in enumerate(fits)]
+        mll, _, how, model = max(scored, key=lambda t: (t[0], -t[1]))
+        info = {
+            "hyperparameters": gp_hyperparameters(model),
+            "cold_fit_n": cold_n,
+            "start": how,
+            "log_marginal_likelihood": mll,
+        }
+        return model, info
+
+    def _penalized_batch(self, n, complete, extra, seed, iteration):
+        X = self._unit([e.design for e in complete])
+        R = -torch.tensor([e.cost for e in complete], dtype=torch.float64)  # Eq. 4
+        d = self.space.dim
+        with torch.random.fork_rng():
+            torch.manual_seed(seed)
+            model, gp_info = self._fit(X, R)
+            self.model_ = model
+            M = estimate_max(R)  # Eq. 22
+            base = log_expected_improvement(model, best_f=M)  # Eq. 14 (log form)
+            pend = torch.cat(
+                [
+                    self._unit([e.design for e in self._evals if e.status == "pending"]),
+                    self._unit(extra),
+                ]
+            )
+            record = BatchRecord(iteration, "penalized", [], R_M=M, gp=gp_info)
+            if n > 1 or len(pend):
+                lip = estimate_lipschitz(model, X, R, seed=seed % (2**31))  # Eq. 23
+                record.L, record.L_floor = lip.L, lip.floor
+                acq = LocalPenalization(model, base, L=lip.L, M=M, X_pending=pend)
+                record.pending_radii = acq.radii.tolist()
+            else:
+                acq = LocalPenalization(model, base, L=1.0, M=M)  # no centers: plain log EI
+            bounds = torch.stack([torch.zeros(d), torch.ones(d)]).to(torch.float64)
+            # Raw samples and their base acquisition are computed once per batch; each greedy
+            # step only adds the (cheap) penalties to pick its starting points (Algorithm 3).
+            raw = (
+                torch.quasirandom.SobolEngine(d, scramble=True, seed=seed % (2**31))
+                .draw(self.raw_samples, dtype=torch.float64)
+                .unsqueeze(-2)
+            )
+            with torch.no_grad():
+                raw_base = base(raw)
+            taken = self._taken(extra)
+            chosen: list[torch.Tensor] = []
+            for k in range(n):
+                centers = torch.cat([pend, torch.stack(chosen)]) if chosen else pend
+                acq.set_X_pending(centers)
+                with torch.no_grad():
+                    raw_vals = raw_base + acq.log_penalty(raw)
+                starts = raw[torch.topk(raw_vals, k=min(self.num_restarts, len(raw))).indices]
+                cand, val = optimize_acqf(
+                    acq,
+                    bounds=bounds,
+                    q=1,
+                    num_restarts=len(starts),
+                    batch_initial_conditions=starts,
+                    options={"maxiter": 100},
+                    retry_on_optimization_warning=False,
+                )
+                x = cand.detach().reshape(-1).clamp(0.0, 1.0)
+                if not self._is_new(x, taken):
+                    x, val = self._best_new_point(acq, taken, seed + k)
+                chosen.append(x)
+                taken = torch.cat([taken, x[None]])
+                record.log_acquisition.append(float(val))
+            if record.L is not None:
+                acq.set_X_pending(torch.stack(chosen))
+                record.radii = acq.radii.tolist()
+                record.widths = acq.widths.tolist()
+        return chosen, record
+
+    def _best_new_point(self, acq, taken, seed) -> tuple[torch.Tensor, torch.Tensor]:
+        """Fallback when the optimizer lands on a taken design: best Sobol point that is new."""
+        engine = torch.quasirandom.SobolEngine(self.space.dim, scramble=True, seed=seed % (2**31))
+        while True:
+            cand = engine.draw(max(1024, 64 * self.space.dim), dtype=torch.float64)
+            dist = (
+                torch.cdist(cand, taken).min(dim=-1).values
+                if taken.numel()
+                else torch.full((len(cand),), math.inf)
+            )
+            cand = cand[dist > self.min_distance]
+            if len(cand):
+                with torch.no_grad():
+                    vals = acq(cand.unsqueeze(-2))
+                i = int(vals.argmax())
+                return cand[i], vals[i]
+
+    # ------------------------------------------------------------------ tell
+    def _match(
+        self, designs: Sequence[Mapping[str, float]], field: str, allow_unasked: bool
+    ) -> list[int | None]:
+        """Validate designs and match each to a distinct pending evaluation (index), or None."""
+        if isinstance(designs, Mapping):
+            raise InvalidInputError(
+                field, "expected a list of designs (wrap a single design in a list)"
+            )
+        valid = [self.space.validate(d, field=f"{field}[{i}]") for i, d in enumerate(designs)]
+        pending_idx = [i for i, e in enumerate(self._evals) if e.status == "pending"]
+        P = self._unit([self._evals[i].design for i in pending_idx])
+        used: set[int] = set()
+        out: list[int | None] = []
+        for i, d in enumerate(valid):
+            x = self._unit([d])[0]
+            match = None
+            if len(pending_idx):
+                dist = (P - x).norm(dim=-1)
+                for j in torch.argsort(dist).tolist():
+                    if dist[j] > MATCH_TOL:
+                        break
+                    if pending_idx[j] not in used:
+                        match = pending_idx[j]
+                        break
+            if match is None and not allow_unasked:
+                told = any(
+                    e.status != "pending" and (self._unit([e.design])[0] - x).norm() <= MATCH_TOL
+                    for e in self._evals
+                )
+                why = (
+                    "was already told"
+                    if told
+                    else "was never asked (pass allow_unasked=True to add outside data)"
+                )
+                raise InvalidInputError(f"{field}[{i}]", f"design {d} {why}")
+            if match is not None:
+                used.add(match)
+            out.append(match)
+        return out
+
+    def tell(
+        self,
+        designs: Sequence[Mapping[str, float]],
+        costs: Sequence[float],
+        *,
+        allow_unasked: bool = False,
+    ) -> None:
+        """Record the costs of asked designs (lists of equal length); costs are minimized.
+
+        Every design and cost is checked before anything is recorded: a NaN or infinite cost,
+        a design outside the space, a length mismatch or a design that was never asked raises
+        :class:`~codesign_bo.errors.InvalidInputError` and leaves the optimizer unchanged.
+        With ``allow_unasked=True`` designs that were not asked are added as outside data.
+        """
+        costs_list = self._check_costs(designs, costs)
+        matches = self._match(designs, "designs", allow_unasked)
+        for i, (m, c) in enumerate(zip(matches, costs_list, strict=True)):
+            if m is None:
+                d = self.space.validate(designs[i])
+                self._evals.append(
+                    Evaluation(
+                        len(self._evals),
+                        max(self.iteration - 1, 0),
+                        -1,
+                        d,
+                        "external",
+                        "complete",
+                        c,
+                    )
+                )
+                if not self._batches:
+                    self._batches.append(BatchRecord(0, "external", [d]))
+            else:
+                self._evals[m].status, self._evals[m].cost = "complete", c
+
+    def tell_failed(
+        self, designs: Sequence[Mapping[str, float]], reasons: Sequence[str] | str = "failed"
+    ) -> None:
+        """Record that asked designs could not be evaluated; they are excluded from the GP.
+
+        A failed design is never suggested again.
+        """
+        if isinstance(reasons, str):
+            reasons = [reasons] * len(designs)
+        if len(reasons) != len(designs):
+            raise InvalidInputError(
+                "reasons", f"got {len(reasons)} reasons for {len(designs)} designs"
+            )
+        matches = self._match(designs, "designs", allow_unasked=False)
+        for m, r in zip(matches, reasons, strict=True):
+            self._evals[m].status, self._evals[m].reason = "failed", str(r)  # type: ignore[index]
+
+    @staticmethod
+    def _check_costs(designs: Sequence[Any], costs: Sequence[float]) -> list[float]:
+        if isinstance(costs, str | bytes) or not hasattr(costs, "__len__"):
+            raise InvalidInputError("costs", f"expected a sequence of numbers, got {costs!r}")
+        costs_arr = (
+            list(np.asarray(costs, dtype=object).reshape(-1)) if np.ndim(costs) > 1 else list(costs)
+        )
+        if len(costs_arr) != len(designs):
+            raise InvalidInputError(
+                "costs", f"got {len(costs_arr)} costs for {len(designs)} designs"
+            )
+        out = []
+        for i, c in enumerate(costs_arr):
+            if isinstance(c, bool):
+                raise InvalidInputError(f"costs[{i}]", f"must be a number, got {c!r}")
+            try:
+                v = float(c)
+            except (TypeError, ValueError):
+                raise InvalidInputError(f"costs[{i}]", f"must be a number, got {c!r}") from None
+            if not math.isfinite(v):
+                raise InvalidInputError(
+                    f"costs[{i}]",
+                    f"must be finite, got {v!r} (report a failed evaluation with tell_failed)",
+                )
+            out.append(v)
+        return out
+
+    # ------------------------------------------------------------------ persistence
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to rebuild this optimizer: settings, evaluations and batches."""
+        return {
+            "space": self.space.to_json(),
+            "settings": {
+                "batch_size": self.batch_size,
+                "seed": self.seed,
+                "n_initial": self.n_initial,
+                "kernel": self.kernel,
+                "noise_free": self.noise_free,
+                "num_restarts": self.num_restarts,
+                "raw_samples": self.raw_samples,
+                "min_distance": self.min_distance,
+                "convergence": asdict(self.convergence),
+            },
+            "history": self.history,
+            "batches": self.batches,
+        }
+
+    @classmethod
+    def from_state_dict(cls, state: Mapping[str, Any]) -> BatchBayesianOptimizer:
+        """Rebuild an optimizer from :meth:`state_dict` (the GP is refitted on the next ask)."""
+        settings = dict(state["settings"])
+        conv = ConvergenceRule(**settings.pop("convergence"))
+        opt = cls(Space.from_json(state["space"]), convergence=conv, **settings)
+        return opt._load(state["history"], state["batches"])
+
+    @classmethod
+    def from_history(
+        cls,
+        space: Space,
+        history: Sequence[Mapping[str, Any]],
+        batches: Sequence[Mapping[str, Any]] | None = None,
+        **settings: Any,
+    ) -> BatchBayesianOptimizer:
+        """Rebuild from stored evaluations (``history`` rows as produced by :attr:`history`).
+
+        With the same settings and seed, the rebuilt optimizer asks exactly what the original
+        would have asked next.
+        """
+        return cls(space, **settings)._load(history, batches)
+
+    def _load(self, history, batches) -> BatchBayesianOptimizer:
+        evals = []
+        for i, h in enumerate(history):
+            status = h.get("status", "complete")
+            if status not in STATUSES:
+                raise InvalidInputError(
+                    f"history[{i}].status", f"must be one of {STATUSES}, got {status!r}"
+                )
+            cost = h.get("cost")
+            if status == "complete":
+                cost = self._check_costs([None], [cost])[0]
+            evals.append(
+                Evaluation(
+                    i,
+                    int(h["iteration"]),
+                    int(h.get("index", 0)),
+                    self.space.validate(h["design"], field=f"history[{i}].design"),
+                    h.get("kind", "penalized"),
+                    status,
+                    cost,
+                    h.get("reason", ""),
+                )
+            )
+        self._evals = evals
+        n_it = max((e.iteration for e in evals), default=-1) + 1
+        if batches is not None:
+            self._batches = [BatchRecord(**{k: v for k, v in dict(b).items()}) for b in batches]
+        else:
+            self._batches = [
+                BatchRecord(
+                    it,
+                    next((e.kind for e in evals if e.iteration == it), "penalized"),
+                    [e.design for e in evals if e.iteration == it],
+                )
+                for it in range(n_it)
+            ]
+        if len(self._batches) < n_it:
+            raise InvalidInputError(
+                "batches", f"history has {n_it} iterations but only {len(self._batches)} batches"
+            )
+        return self

@@ -1,0 +1,15 @@
+import warnings
+
+import pytest
+import torch
+
+
+@pytest.fixture(autouse=True)
+def _quiet_optimizer_warnings():
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=RuntimeWarning, module="botorch")
+        warnings.filterwarnings("ignore", message=".*requires_grad.*")
+        yield
+
+
+torch.set_default_dtype(torch.float64)
