@@ -1,0 +1,110 @@
+"""Read-only records the store returns, and the states of an evaluation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+__all__ = [
+    "BatchRecord",
+    "EvaluationRecord",
+    "EvaluationState",
+    "RunRecord",
+    "Window",
+    "WindowRecord",
+]
+
+
+class EvaluationState(StrEnum):
+    """Explicit states of one evaluation (one plant design of one batch).
+
+    ``pending`` (asked for, not started) → ``running`` → ``complete`` or ``failed``.  An
+    evaluation may go from ``pending`` straight to ``complete``/``failed`` (a result reported by
+    hand), and ``running`` back to ``pending`` when a crashed run is resumed.  ``complete`` and
+    ``failed`` are final.
+
+    >>> EvaluationState("pending") is EvaluationState.PENDING, EvaluationState.FAILED.final
+    (True, True)
+    """
+
+    PENDING = "pending"
+    RUNNING = "running"
+    COMPLETE = "complete"
+    FAILED = "failed"
+
+    @property
+    def final(self) -> bool:
+        return self in (EvaluationState.COMPLETE, EvaluationState.FAILED)
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One optimization run or lab campaign. Timestamps are UTC ISO 8601 strings."""
+
+    id: int
+    name: str
+    created_at: str
+    config: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class BatchRecord:
+    """One outer iteration: its index and the engine's diagnostics (for example L̂, R̂_M, radii)."""
+
+    run_id: int
+    iteration: int
+    created_at: str
+    diagnostics: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class EvaluationRecord:
+    """One plant design of one batch and everything known about its evaluation."""
+
+    id: int
+    run_id: int
+    iteration: int
+    index: int
+    design: dict[str, Any]
+    state: EvaluationState
+    cost: float | None
+    control_best: Any
+    result: Any
+    failure_reason: str | None
+    created_at: str
+    started_at: str | None
+    finished_at: str | None
+    wall_time_s: float | None
+
+    @property
+    def finished(self) -> bool:
+        return self.state.final
+
+
+@dataclass(frozen=True)
+class Window:
+    """One inner-loop window to record: index ``k``, the control setting held, its cost.
+
+    ``cost`` may be non-finite (stored as NULL) only when ``success`` is False.
+    """
+
+    k: int
+    control: dict[str, Any]
+    cost: float | None
+    success: bool = True
+    message: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class WindowRecord:
+    """A stored window of an evaluation (see :class:`Window`)."""
+
+    evaluation_id: int
+    k: int
+    control: dict[str, Any]
+    cost: float | None
+    success: bool
+    message: str
+    info: dict[str, Any]
