@@ -107,6 +107,21 @@ def test_dask_context_manager_closes_cluster():
     assert cluster.status.name in ("closed", "closing")
 
 
+@pytest.mark.skipif(not HAS_DASK, reason="dask not installed")
+def test_dask_address_does_not_close_a_cluster_it_did_not_create():
+    from distributed import LocalCluster
+
+    with LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0"
+    ) as cluster:
+        with make_executor("dask", address=cluster.scheduler_address) as ex:
+            assert list(ex.map(pure, INPUTS[:3])) == EXPECTED[:3]
+            assert ex.cluster is None
+        assert cluster.status.name == "running"
+        with make_executor("dask", address=cluster.scheduler_address) as ex:
+            assert ex.submit(pure, 0.5).result(timeout=60) == pure(0.5)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "field"),
     [

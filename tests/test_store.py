@@ -423,6 +423,43 @@ def test_sigkill_mid_run_keeps_exactly_the_committed(tmp_path):
         assert store.next_iteration("crash") == len(store.batches("crash"))
 
 
+BIG_BATCHES = textwrap.dedent(
+    """
+    import sys
+    from codesign_bo.store import Store
+    store = Store(sys.argv[1])
+    run = store.create_run("big")
+    print("ready", flush=True)
+    it = 0
+    while True:
+        store.add_batch(run, it, [{"x": float(i), "it": it} for i in range(2000)])
+        it += 1
+    """
+)
+
+
+@pytest.mark.parametrize("delay_s", [0.05, 0.37, 0.81])
+def test_sigkill_during_large_batch_inserts_leaves_whole_batches(tmp_path, delay_s):
+    path = tmp_path / "big.db"
+    env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    child = subprocess.Popen(
+        [sys.executable, "-c", BIG_BATCHES, str(path)], stdout=subprocess.PIPE, text=True, env=env
+    )
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        time.sleep(delay_s)  # the child inserts batches all the time, each in one transaction
+    finally:
+        child.send_signal(signal.SIGKILL)
+        child.wait(timeout=10)
+        child.stdout.close()
+    with Store(path) as store:
+        assert store.conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        n_batches = len(store.batches("big"))
+        evs = store.evaluations("big")
+        assert len(evs) == 2000 * n_batches
+        assert all(e.design["it"] == e.iteration and e.design["x"] == e.index for e in evs)
+
+
 WRITER = textwrap.dedent(
     """
     import sys
