@@ -6,6 +6,7 @@ import json
 
 import typer
 
+from ..economics import TABLE4 as _T4  # light import; the one home of the defaults
 from . import app
 from ._common import user_errors
 
@@ -19,20 +20,35 @@ def cost(
         "-k",
         help="N_convergence, outer iterations. Default: the paper's implied count for N = 1, 3, 4.",
     ),
-    as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
-    c_eng_per_hour: float = typer.Option(30.0, help="Employee cost, $/h."),
-    c_recharge_per_day: float = typer.Option(240.0, help="Equipment recharge, $/day."),
-    c_wrecharge_per_day: float = typer.Option(2400.0, help="Water channel recharge, $/day."),
-    c_lost_time_per_day: float = typer.Option(1200.0, help="Opportunity cost of lost time, $/day."),
-    t_print_h: float = typer.Option(12.0, help="Main body print time, h."),
-    t_3dfins_h: float = typer.Option(4.0, help="Fin print time, h."),
-    t_lead_days: float = typer.Option(5.0, help="Lead time, days."),
-    t_setup_min: float = typer.Option(30.0, help="Experiment set-up time, min."),
-    t_reconfig_min: float = typer.Option(5.0, help="Model reconfiguration time, min."),
-    t_exp_s: float = typer.Option(1200.0, help="One inner-loop experiment, s."),
-    m: int = typer.Option(1, help="Employees printing the model and fins."),
-    m_prime: int = typer.Option(2, "--m-prime", help="Employees conducting experiments."),
-    hours_per_day: float = typer.Option(24.0, help="Hours in a 'day' of the per-day rates."),
+    as_json: bool = typer.Option(
+        False,
+        "--json",
+        help="Print one JSON object: 'total' in whole dollars (as Table 5), 'total_exact', "
+        "the components per iteration and the parameters used.",
+    ),
+    c_eng_per_hour: float = typer.Option(_T4.c_eng_per_hour, help="Employee cost, $/h."),
+    c_recharge_per_day: float = typer.Option(
+        _T4.c_recharge_per_day, help="Equipment recharge, $/day."
+    ),
+    c_wrecharge_per_day: float = typer.Option(
+        _T4.c_wrecharge_per_day, help="Water channel recharge, $/day."
+    ),
+    c_lost_time_per_day: float = typer.Option(
+        _T4.c_lost_time_per_day, help="Opportunity cost of lost time, $/day."
+    ),
+    t_print_h: float = typer.Option(_T4.t_print_h, help="Main body print time, h."),
+    t_3dfins_h: float = typer.Option(_T4.t_3dfins_h, help="Fin print time, h."),
+    t_lead_days: float = typer.Option(_T4.t_lead_days, help="Lead time, days."),
+    t_setup_min: float = typer.Option(_T4.t_setup_min, help="Experiment set-up time, min."),
+    t_reconfig_min: float = typer.Option(
+        _T4.t_reconfig_min, help="Model reconfiguration time, min."
+    ),
+    t_exp_s: float = typer.Option(_T4.t_exp_s, help="One inner-loop experiment, s."),
+    m: int = typer.Option(_T4.m, help="Employees printing the model and fins."),
+    m_prime: int = typer.Option(_T4.m_prime, "--m-prime", help="Employees conducting experiments."),
+    hours_per_day: float = typer.Option(
+        _T4.hours_per_day, help="Hours in a 'day' of the per-day rates."
+    ),
 ) -> None:
     """Cost of a water-channel campaign (Eq. 50) with its components (Eq. 46 to 49)."""
     from ..economics import CostParameters, c_total, paper_iterations

@@ -15,6 +15,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..errors import InvalidInputError, StateError
 from . import _json
 from .records import (
@@ -96,16 +98,11 @@ def _wall_time(value: Any) -> float | None:
 
 
 def _index(value: Any, field: str) -> int:
+    if isinstance(value, np.integer):
+        value = int(value)
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        try:
-            import numpy as np
-
-            if isinstance(value, np.integer) and value >= 0:
-                return int(value)
-        except ImportError:  # pragma: no cover
-            pass
         raise InvalidInputError(field, f"must be a non-negative integer, got {value!r}")
-    return int(value)
+    return value
 
 
 class Store:
