@@ -195,6 +195,11 @@ def test_windows_are_write_once(store):
     assert store.windows(eid)[1].cost is None and not store.windows(eid)[1].success
     with pytest.raises(InvalidInputError):
         store.record_windows(eid, [Window(2, {"t": 2.0}, float("inf"))])
+    from codesign_bo.nested.protocols import WindowResult
+
+    res = WindowResult(True, 0.75, info={"min_tension": np.float64(3.5)}, t=np.arange(3.0))
+    store.record_windows(eid, [Window.from_result(2, {"t": 3.0}, res)])
+    assert store.windows(eid)[2].cost == 0.75 and store.windows(eid)[2].info == {"min_tension": 3.5}
     store.complete(eid, 2.0)
     with pytest.raises(TransitionError):
         store.record_windows(eid, [Window(5, {"t": 1.0}, 1.0)])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -95,6 +96,24 @@ class Window:
     success: bool = True
     message: str = ""
     info: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_result(cls, k: int, control: Mapping[str, Any], result: Any) -> Window:
+        """From a plant's :class:`~codesign_bo.nested.protocols.WindowResult` (its time series
+        are not stored, only ``cost``, ``success``, ``message`` and ``info``).
+
+        >>> from codesign_bo.nested.protocols import WindowResult
+        >>> Window.from_result(2, {"theta_sp": 0.1}, WindowResult(False, float("inf"), "unstable"))
+        Window(k=2, control={'theta_sp': 0.1}, cost=inf, success=False, message='unstable', info={})
+        """
+        return cls(
+            k=k,
+            control=dict(control),
+            cost=result.cost,
+            success=bool(result.success),
+            message=result.message,
+            info=dict(result.info),
+        )
 
 
 @dataclass(frozen=True)
