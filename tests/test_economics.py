@@ -158,6 +158,33 @@ def test_components_in_n(params, n1, n2):
         assert c_total(n1, 1, params).per_iteration <= c_total(n2, 1, params).per_iteration + 1e-9
 
 
+RATE_AND_TIME_FIELDS = [
+    "c_eng_per_hour",
+    "c_recharge_per_day",
+    "c_wrecharge_per_day",
+    "c_lost_time_per_day",
+    "t_print_h",
+    "t_3dfins_h",
+    "t_lead_days",
+    "t_setup_min",
+    "t_reconfig_min",
+    "t_exp_s",
+]
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    cost_params(),
+    st.sampled_from(RATE_AND_TIME_FIELDS + ["m", "m_prime"]),
+    st.integers(1, 10),
+    st.integers(0, 10),
+)
+def test_total_is_monotone_in_every_cost_and_time(params, name, n, k):
+    bump = 1 if name in ("m", "m_prime") else 7.5
+    more = CostParameters(**{**params.to_dict(), name: getattr(params, name) + bump})
+    assert c_total(n, k, more).total >= c_total(n, k, params).total - 1e-9
+
+
 def test_cli_json():
     result = CliRunner().invoke(app, ["cost", "--batch-size", "4", "--iterations", "5", "--json"])
     assert result.exit_code == 0, result.output

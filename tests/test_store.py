@@ -479,14 +479,14 @@ WRITER = textwrap.dedent(
 
 
 def test_two_writer_processes_do_not_corrupt(tmp_path):
-    path = tmp_path / "two.db"
-    Store(path).close()
+    path = tmp_path / "two.db"  # not created yet: the writers and the reader race to create it
     env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
     procs = [
         subprocess.Popen([sys.executable, "-c", WRITER, str(path), name], env=env)
         for name in ("a", "b")
     ]
     # a concurrent reader meanwhile
+    time.sleep(0.3)
     with Store(path) as reader:
         for _ in range(20):
             for r in reader.runs():

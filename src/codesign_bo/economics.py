@@ -12,8 +12,8 @@ The paper does not state ``N_convergence``.  ``scripts/table5_interpretations.py
 combination of: hours in the "day" of the per-day rates (24, 8, 10, 12 h), hours in a "day" of
 lead time (24 or 8 h), the main-body print ``C_3D`` paid per iteration (as Eq. 50 literally
 says) or once, and the lead cost paid per iteration or once; for each it finds the integer
-iteration count nearest to each Table 5 total.  Exactly one of the 32 combinations matches all
-three totals to the dollar:
+iteration count (1 to 200) nearest to each Table 5 total.  Exactly one of the 32 combinations
+matches all three totals to the dollar:
 
 * a day is a **24 h calendar day** (``c_recharge`` = $10/h, ``c_Wrecharge`` = $100/h), and
 * every term, ``C_3D`` included, is paid **once per iteration**, as Eq. 50 is written, with
@@ -21,7 +21,8 @@ three totals to the dollar:
 
 The per-iteration costs are then $6786.67, $8200 and $8906.67, so the totals are
 $54293.33, $49200 and $44533.33: Table 5 is these **rounded to the nearest dollar**
-(54293, 49200, 44533).  No other combination comes within $300 of all three.
+(54293, 49200, 44533).  The next best combination (C_3D and C_lead paid once, 24 h days)
+needs implausible 156, 55 and 37 iterations and still misses by up to $106.
 
 >>> b = c_total(batch_size=3, iterations=6)
 >>> b.total
