@@ -158,11 +158,15 @@ class Store:
                 # durable commits: a lab campaign must survive a power cut, not only a crash
                 conn.execute("PRAGMA synchronous = FULL")
             ensure_schema(conn, repr(self.path))
-        except sqlite3.DatabaseError as exc:
+        except sqlite3.OperationalError as exc:  # locked beyond the busy timeout, read-only ...
+            conn.close()
+            self._conn = None
+            raise InvalidInputError("path", f"cannot open store {self.path!r}: {exc}") from None
+        except sqlite3.DatabaseError as exc:  # "file is not a database"
             conn.close()
             self._conn = None
             raise InvalidInputError(
-                "path", f"{self.path!r} is not a readable SQLite store: {exc}"
+                "path", f"{self.path!r} is not an SQLite database: {exc}"
             ) from None
         except BaseException:
             conn.close()
