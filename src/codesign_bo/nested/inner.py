@@ -1,0 +1,213 @@
+"""The inner loop: online tuning of the control parameters during one running session.
+
+Paper section "Continuous controller optimization" (Fig. 3) and Algorithm 1, lines 5 to 7:
+each BO iteration of the inner loop is one *window* of the running simulation or experiment.
+The control setting chosen for the window is held; the first part of the window (settling)
+lets transients from the previous setting die out; the cost of Eq. 42 is integrated over the
+performance period only; the next setting is computed (EI, Eq. 12 to 15) before the next
+window.  The loop stops by the convergence rule of Eq. 24, or when the experiment's windows
+(``schedule.n_windows``, e.g. T_exp = 1200 s) run out.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..bo.optimizer import BatchBayesianOptimizer
+from ..bo.stopping import ConvergenceRule
+from ..errors import InvalidInputError
+from ..space import Space
+from .protocols import Session, WindowResult
+from .windows import WindowSchedule
+
+__all__ = ["InnerResult", "OnlineTuner", "WindowTrace"]
+
+
+@dataclass
+class WindowTrace:
+    """One window of the inner loop: the setting held, its performance-period cost, outcome."""
+
+    k: int
+    control: dict[str, float]
+    cost: float
+    success: bool
+    message: str = ""
+    t_start: float = 0.0
+    best_cost: float = float("nan")
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class InnerResult:
+    """``p_c*(p_p)`` (``best_control``), the cost J there (``best_cost``) and the window trace.
+
+    ``success`` is False when the session failed (the plant's message is in ``message``);
+    ``best_*`` then describe the best window before the failure, if any.
+    """
+
+    success: bool
+    message: str
+    best_control: dict[str, float] | None
+    best_cost: float | None
+    converged: bool
+    stop_reason: str
+    windows: list[WindowTrace]
+    wall_time_s: float = 0.0
+    series: dict[str, list[float]] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        return out
+
+
+def _concat_series(parts: list[tuple[float, WindowResult]], every: int) -> dict[str, list[float]]:
+    out: dict[str, list[float]] = {}
+    for t0, res in parts:
+        if res.t.size == 0:
+            continue
+        out.setdefault("t", []).extend((t0 + np.asarray(res.t)[::every]).tolist())
+        for name, values in res.series.items():
+            out.setdefault(name, []).extend(np.asarray(values)[::every].tolist())
+    return out
+
+
+class OnlineTuner:
+    """Inner-loop BO over the control space, one window at a time, within one session.
+
+    >>> from codesign_bo import Space
+    >>> from codesign_bo.nested.windows import WindowSchedule
+    >>> from codesign_bo.nested.protocols import WindowResult
+    >>> class Quadratic:  # a session whose window cost is (u - 0.3)^2 over the performance period
+    ...     def run_window(self, control, settle_s, perform_s):
+    ...         return WindowResult(True, perform_s * (control["u"] - 0.3) ** 2)
+    ...     def close(self):
+    ...         pass
+    >>> tuner = OnlineTuner(Space({"u": (0.0, 1.0)}), WindowSchedule(settle_s=5.0, perform_s=10.0, total_s=300.0))
+    >>> result = tuner.run(Quadratic())
+    >>> abs(result.best_control["u"] - 0.3) < 0.05, result.success
+    (True, True)
+    """
+
+    def __init__(
+        self,
+        control_space: Space,
+        schedule: WindowSchedule,
+        *,
+        convergence: ConvergenceRule | None = None,
+        seed: int = 0,
+        n_initial: int = 2,
+        max_windows: int | None = None,
+        noise_free: bool = False,
+        keep_series_every: int = 0,
+    ) -> None:
+        if not isinstance(control_space, Space):
+            raise InvalidInputError(
+                "control_space", f"expected a Space, got {type(control_space).__name__}"
+            )
+        if not isinstance(schedule, WindowSchedule):
+            raise InvalidInputError(
+                "schedule", f"expected a WindowSchedule, got {type(schedule).__name__}"
+            )
+        self.control_space = control_space
+        self.schedule = schedule
+        self.convergence = (
+            convergence if convergence is not None else ConvergenceRule(epsilon=1e-3, relative=True)
+        )
+        self.seed = int(seed)
+        self.n_initial = int(n_initial)
+        n = schedule.n_windows if max_windows is None else min(int(max_windows), schedule.n_windows)
+        if n < self.n_initial:
+            raise InvalidInputError(
+                "schedule",
+                f"only {n} windows fit, fewer than the {self.n_initial} initial settings",
+            )
+        self.max_windows = n
+        self.noise_free = noise_free
+        self.keep_series_every = int(keep_series_every)
+
+    def run(
+        self,
+        session: Session,
+        on_window: Callable[[WindowTrace], None] | None = None,
+    ) -> InnerResult:
+        """Tune the control setting over the windows of ``session`` (closed at the end)."""
+        t_wall = time.perf_counter()
+        opt = BatchBayesianOptimizer(
+            self.control_space,
+            batch_size=1,
+            seed=self.seed,
+            n_initial=self.n_initial,
+            noise_free=self.noise_free,
+            convergence=self.convergence,
+        )
+        traces: list[WindowTrace] = []
+        parts: list[tuple[float, WindowResult]] = []
+        queue: list[dict[str, float]] = []
+        ok, message, converged, reason = True, "", False, ""
+        try:
+            for k in range(self.max_windows):
+                if not queue:
+                    queue = opt.ask()
+                control = queue.pop(0)
+                t_start = k * self.schedule.window_s
+                res = session.run_window(control, self.schedule.settle_s, self.schedule.perform_s)
+                if self.keep_series_every:
+                    parts.append((t_start, res))
+                cost = float(res.cost)
+                if not res.success or not np.isfinite(cost):
+                    ok = False
+                    message = res.message or f"window {k} returned a non-finite cost {cost!r}"
+                    opt.tell_failed([control], message)
+                    traces.append(
+                        WindowTrace(k, control, cost, False, message, t_start, info=dict(res.info))
+                    )
+                    if on_window:
+                        on_window(traces[-1])
+                    reason = "session failed"
+                    break
+                opt.tell([control], [cost])
+                traces.append(
+                    WindowTrace(
+                        k, control, cost, True, res.message, t_start, opt.best[1], dict(res.info)
+                    )
+                )
+                if on_window:
+                    on_window(traces[-1])
+                if not queue:
+                    status = opt.status()
+                    if status.converged:
+                        converged, reason = True, status.reason
+                        break
+            else:
+                reason = f"window budget of {self.max_windows} windows ({self.schedule.total_s:g} s) used"
+        finally:
+            session.close()
+        best_control, best_cost = opt.best if opt.n_complete else (None, None)
+        return InnerResult(
+            success=ok,
+            message=message,
+            best_control=best_control,
+            best_cost=best_cost,
+            converged=converged,
+            stop_reason=reason,
+            windows=traces,
+            wall_time_s=time.perf_counter() - t_wall,
+            series=_concat_series(parts, self.keep_series_every) if self.keep_series_every else {},
+        )
+
+
+def tuner_settings(tuner: OnlineTuner) -> Mapping[str, Any]:
+    """The settings of a tuner as plain data (for run configs)."""
+    return {
+        "schedule": asdict(tuner.schedule),
+        "convergence": asdict(tuner.convergence),
+        "seed": tuner.seed,
+        "n_initial": tuner.n_initial,
+        "max_windows": tuner.max_windows,
+        "noise_free": tuner.noise_free,
+    }
