@@ -44,6 +44,9 @@ MATCH_TOL = 1e-9
 
 STATUSES = ("pending", "complete", "failed")
 
+#: Grid resolution of the acquisition search in one-dimensional spaces.
+GRID_1D = 4096
+
 
 @dataclass
 class Evaluation:
@@ -365,6 +368,14 @@ class BatchBayesianOptimizer:
             )
             with torch.no_grad():
                 raw_base = base(raw)
+            # In one dimension the acquisition is maximized exactly on a fine grid (spacing
+            # 1/GRID_1D of the range): as good as a gradient search there and much cheaper,
+            # which matters for the inner loop (one ask per window).
+            grid = grid_base = None
+            if d == 1:
+                grid = torch.linspace(0.0, 1.0, GRID_1D + 1, dtype=torch.float64).reshape(-1, 1, 1)
+                with torch.no_grad():
+                    grid_base = base(grid)
             taken = self._taken(extra)
             chosen: list[torch.Tensor] = []
             for k in range(n):
@@ -372,17 +383,23 @@ class BatchBayesianOptimizer:
                 acq.set_X_pending(centers)
                 with torch.no_grad():
                     raw_vals = raw_base + acq.log_penalty(raw)
-                starts = raw[torch.topk(raw_vals, k=min(self.num_restarts, len(raw))).indices]
-                cand, val = optimize_acqf(
-                    acq,
-                    bounds=bounds,
-                    q=1,
-                    num_restarts=len(starts),
-                    batch_initial_conditions=starts,
-                    options={"maxiter": 100},
-                    retry_on_optimization_warning=False,
-                )
-                x = cand.detach().reshape(-1).clamp(0.0, 1.0)
+                if grid is not None:
+                    with torch.no_grad():
+                        vals = grid_base + acq.log_penalty(grid)
+                    i = int(vals.argmax())
+                    x, val = grid[i].reshape(-1), vals[i]
+                else:
+                    starts = raw[torch.topk(raw_vals, k=min(self.num_restarts, len(raw))).indices]
+                    cand, val = optimize_acqf(
+                        acq,
+                        bounds=bounds,
+                        q=1,
+                        num_restarts=len(starts),
+                        batch_initial_conditions=starts,
+                        options={"maxiter": 100},
+                        retry_on_optimization_warning=False,
+                    )
+                    x = cand.detach().reshape(-1).clamp(0.0, 1.0)
                 if not self._is_new(x, taken):
                     x, val = self._best_new_point(acq, taken, seed + k)
                 chosen.append(x)

@@ -1,0 +1,458 @@
+"""Nested co-design: the outer batch loop over plant designs (paper Algorithm 1, Fig. 2).
+
+Each outer iteration asks the batch optimizer (local penalization, Algorithm 3) for a batch of
+plant designs ``p_p``; for each, one session of the plant is started and the inner loop
+(:class:`~codesign_bo.nested.inner.OnlineTuner`) tunes the control parameters online, giving
+``p_c*(p_p)`` and ``J(p_c*(p_p), p_p)``; the outer optimizer is told those costs, and the loop
+stops by the convergence rule of Eq. 24 (or a budget).
+
+Batch elements run in parallel through a :class:`concurrent.futures.Executor`
+(:func:`~codesign_bo.execution.make_executor`).  Every evaluation is written to the store
+when asked (pending) and when finished (complete or failed, with its window trace), so a run
+interrupted at any point resumes with ``resume=True`` without losing or repeating a finished
+evaluation.  A failed evaluation (unstable design, slack tether, non-finite state, or an
+exception in the plant) is recorded with its reason and, by default, excluded from the GP.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import traceback
+from collections.abc import Callable, Mapping
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..bo.optimizer import BatchBayesianOptimizer
+from ..bo.stopping import ConvergenceRule
+from ..errors import InvalidInputError
+from ..execution import make_executor
+from ..space import Space
+from ..store import Store
+from ..store.records import EvaluationRecord, Window
+from .inner import OnlineTuner
+from .protocols import Plant
+from .windows import WindowSchedule
+
+__all__ = ["CoDesignResult", "NestedCoDesign", "evaluate_design"]
+
+
+def _seed_for(seed: int, iteration: int, index: int) -> int:
+    return int(
+        np.random.SeedSequence([int(seed), 1, int(iteration), int(index)]).generate_state(1)[0]
+        % 2**31
+    )
+
+
+def evaluate_design(
+    plant: Plant, plant_design: Mapping[str, float], tuner: OnlineTuner
+) -> dict[str, Any]:
+    """Worker task: one inner loop for one plant design; returns plain data, never raises.
+
+    Runs in a worker process; the plant builds (or reuses) its compiled model there.
+    """
+    t0 = time.perf_counter()
+    try:
+        session = plant.start(dict(plant_design))
+        res = tuner.run(session)
+        out = res.to_dict()
+    except Exception as exc:  # a plant's bug or a bad design must not crash the run
+        out = {
+            "success": False,
+            "message": f"{type(exc).__name__}: {exc}",
+            "best_control": None,
+            "best_cost": None,
+            "converged": False,
+            "stop_reason": "exception",
+            "windows": [],
+            "series": {},
+            "traceback": traceback.format_exc(limit=5),
+        }
+    out["wall_time_s"] = time.perf_counter() - t0
+    out["worker_pid"] = os.getpid()
+    return out
+
+
+@dataclass
+class CoDesignResult:
+    """Outcome of a nested co-design run (also what ``summary.json`` reports per batch size)."""
+
+    run_name: str
+    batch_size: int
+    iterations: int
+    evaluations: int
+    failures: int
+    best_design: dict[str, float] | None
+    best_control: dict[str, float] | None
+    best_cost: float | None
+    converged: bool
+    stop_reason: str
+    best_per_iteration: list[float]
+    history: list[dict[str, Any]] = field(default_factory=list)
+    wall_time_s: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class Callbacks:
+    """Optional progress hooks (the CLI draws its progress bars from these)."""
+
+    on_batch: Callable[[int, list[dict[str, float]]], None] | None = None
+    on_evaluation: Callable[[EvaluationRecord, dict[str, Any]], None] | None = None
+    on_iteration: Callable[[int, float | None], None] | None = None
+
+
+class NestedCoDesign:
+    """Algorithm 1: outer batch BO over plant designs, inner online BO over control settings.
+
+    Parameters
+    ----------
+    plant:
+        Anything implementing :class:`~codesign_bo.nested.protocols.Plant` (picklable).
+    plant_space, control_space:
+        Default to the plant's own ``plant_space`` and ``control_space``.
+    batch_size:
+        Plant designs per outer iteration (the paper's 1, 3 or 4).
+    schedule:
+        The inner loop's windows (settle, performance, compute) and experiment length.
+    executor:
+        ``"process"`` (default, one worker per core), ``"serial"``, ``"dask"``, or any
+        :class:`concurrent.futures.Executor` (not shut down here).
+    store:
+        A :class:`~codesign_bo.store.Store` or a path to an SQLite file; default in memory.
+    run_name:
+        The run's name in the store (unique); ``resume=True`` continues it.
+    convergence, inner_convergence:
+        Eq. 24 and budgets for the outer and inner loops.
+    failure_cost:
+        None (default): failed evaluations are excluded from the GP and reported.  A number:
+        they are told to the outer optimizer with that cost.
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        plant_space: Space | None = None,
+        control_space: Space | None = None,
+        *,
+        batch_size: int = 1,
+        schedule: WindowSchedule | None = None,
+        executor: str | Executor = "process",
+        workers: int | None = None,
+        address: str | None = None,
+        store: Store | str | os.PathLike[str] | None = None,
+        run_name: str = "codesign",
+        seed: int = 0,
+        n_initial: int = 2,
+        convergence: ConvergenceRule | None = None,
+        inner_convergence: ConvergenceRule | None = None,
+        max_windows: int | None = None,
+        failure_cost: float | None = None,
+        keep_series_every: int = 0,
+    ) -> None:
+        self.plant = plant
+        self.plant_space = (
+            plant_space if plant_space is not None else getattr(plant, "plant_space", None)
+        )
+        self.control_space = (
+            control_space if control_space is not None else getattr(plant, "control_space", None)
+        )
+        for name, sp in (("plant_space", self.plant_space), ("control_space", self.control_space)):
+            if not isinstance(sp, Space):
+                raise InvalidInputError(
+                    name, "needed: pass a Space or give the plant that attribute"
+                )
+        if not callable(getattr(plant, "start", None)):
+            raise InvalidInputError(
+                "plant", "must have a start(plant_design) method returning a session"
+            )
+        self.batch_size = batch_size
+        self.schedule = (
+            schedule if schedule is not None else WindowSchedule(settle_s=20.0, perform_s=40.0)
+        )
+        self.executor = executor
+        self.workers = workers
+        self.address = address
+        self._store_arg = store
+        self.run_name = run_name
+        self.seed = seed
+        self.n_initial = n_initial
+        self.convergence = (
+            convergence
+            if convergence is not None
+            else ConvergenceRule(epsilon=1e-2, relative=True, max_iterations=15)
+        )
+        self.inner_convergence = (
+            inner_convergence
+            if inner_convergence is not None
+            else ConvergenceRule(epsilon=1e-3, relative=True)
+        )
+        self.max_windows = max_windows
+        if failure_cost is not None and not math.isfinite(float(failure_cost)):
+            raise InvalidInputError(
+                "failure_cost", f"must be None or a finite number, got {failure_cost!r}"
+            )
+        self.failure_cost = failure_cost
+        self.keep_series_every = keep_series_every
+        # validates batch_size, seed, n_initial now rather than mid-run
+        self._new_optimizer()
+        self._tuner(0, 0)
+
+    # ---------------------------------------------------------------- pieces
+    def _new_optimizer(self) -> BatchBayesianOptimizer:
+        return BatchBayesianOptimizer(
+            self.plant_space,
+            batch_size=self.batch_size,
+            seed=self.seed,
+            n_initial=self.n_initial,
+            convergence=self.convergence,
+        )
+
+    def _tuner(self, iteration: int, index: int) -> OnlineTuner:
+        return OnlineTuner(
+            self.control_space,
+            self.schedule,
+            convergence=self.inner_convergence,
+            seed=_seed_for(self.seed, iteration, index),
+            max_windows=self.max_windows,
+            keep_series_every=self.keep_series_every,
+        )
+
+    def config(self) -> dict[str, Any]:
+        """What identifies this run; a resumed run must have the same."""
+        return {
+            "plant": f"{type(self.plant).__module__}.{type(self.plant).__qualname__}",
+            "plant_space": self.plant_space.to_json(),
+            "control_space": self.control_space.to_json(),
+            "batch_size": self.batch_size,
+            "seed": self.seed,
+            "n_initial": self.n_initial,
+            "schedule": asdict(self.schedule),
+            "convergence": asdict(self.convergence),
+            "inner_convergence": asdict(self.inner_convergence),
+            "max_windows": self.max_windows,
+            "failure_cost": self.failure_cost,
+        }
+
+    def _open_store(self) -> tuple[Store, bool]:
+        s = self._store_arg
+        if s is None:
+            return Store.memory(), True
+        if isinstance(s, Store):
+            return s, False
+        Path(s).parent.mkdir(parents=True, exist_ok=True)
+        return Store(s), True
+
+    def _history_from_store(self, store: Store, run_id: int) -> tuple[list[dict], list[dict]]:
+        batches = [b.diagnostics for b in store.batches(run_id)]
+        kinds = {b.get("iteration", i): b.get("kind", "penalized") for i, b in enumerate(batches)}
+        history = []
+        for e in store.evaluations(run_id):
+            state = e.state.value
+            cost = e.cost
+            if state == "running":
+                state = "pending"
+            if state == "failed" and self.failure_cost is not None:
+                state, cost = "complete", float(self.failure_cost)
+            history.append(
+                {
+                    "iteration": e.iteration,
+                    "index": e.index,
+                    "design": e.design,
+                    "kind": kinds.get(e.iteration, "penalized"),
+                    "status": state,
+                    "cost": cost,
+                    "reason": e.failure_reason or "",
+                }
+            )
+        return history, batches
+
+    # ---------------------------------------------------------------- run
+    def run(self, *, resume: bool = False, callbacks: Callbacks | None = None) -> CoDesignResult:
+        """Run (or, with ``resume=True``, continue) the nested co-design to its stopping rule."""
+        cb = callbacks or Callbacks()
+        t_start = time.perf_counter()
+        times = {"select_s": 0.0, "evaluate_s": 0.0}
+        store, own_store = self._open_store()
+        own_executor = not isinstance(self.executor, Executor)
+        executor = (
+            make_executor(self.executor, self.workers, self.address)  # type: ignore[arg-type]
+            if own_executor
+            else self.executor
+        )
+        try:
+            run = store.find_run(self.run_name)
+            if run is not None and not resume:
+                raise InvalidInputError(
+                    "run_name",
+                    f"the store already has a run {self.run_name!r}; "
+                    "pass resume=True (--resume) to continue it or choose another name",
+                )
+            if run is None:
+                run_id = store.create_run(self.run_name, self.config())
+                opt = self._new_optimizer()
+            else:
+                run_id = run.id
+                if run.config != self.config():
+                    diff = sorted(k for k in self.config() if run.config.get(k) != self.config()[k])
+                    raise InvalidInputError(
+                        "resume",
+                        f"run {self.run_name!r} was made with other settings ({', '.join(diff)})",
+                    )
+                store.requeue_running(run_id)
+                history, batches = self._history_from_store(store, run_id)
+                opt = BatchBayesianOptimizer.from_history(
+                    self.plant_space,
+                    history,
+                    batches=batches,
+                    batch_size=self.batch_size,
+                    seed=self.seed,
+                    n_initial=self.n_initial,
+                    convergence=self.convergence,
+                )
+            while True:
+                todo = store.evaluations(run_id, state="pending")
+                if not todo:
+                    status = opt.status()
+                    if status.stop:
+                        break
+                    t = time.perf_counter()
+                    designs = opt.ask()
+                    times["select_s"] += time.perf_counter() - t
+                    record = opt.batches[-1]
+                    store.add_batch(run_id, record["iteration"], designs, diagnostics=record)
+                    todo = store.evaluations(run_id, state="pending")
+                    if cb.on_batch:
+                        cb.on_batch(record["iteration"], designs)
+                t = time.perf_counter()
+                self._evaluate(store, opt, todo, executor, cb)
+                times["evaluate_s"] += time.perf_counter() - t
+                if cb.on_iteration:
+                    best = opt.best[1] if opt.n_complete else None
+                    cb.on_iteration(todo[-1].iteration, best)
+            status = opt.status()
+            result = self._result(store, run_id, opt, status.converged, status.reason)
+            times["total_s"] = time.perf_counter() - t_start
+            result.wall_time_s = times
+            return result
+        finally:
+            if own_executor:
+                executor.shutdown(wait=True, cancel_futures=True)
+            if own_store:
+                store.close()
+
+    def _evaluate(
+        self,
+        store: Store,
+        opt: BatchBayesianOptimizer,
+        todo: list[EvaluationRecord],
+        executor: Executor,
+        cb: Callbacks,
+    ) -> None:
+        futures: dict[Future, EvaluationRecord] = {}
+        for e in todo:
+            store.mark_running(e.id)
+            futures[
+                executor.submit(
+                    evaluate_design, self.plant, e.design, self._tuner(e.iteration, e.index)
+                )
+            ] = e
+        remaining = set(futures)
+        while remaining:
+            done, remaining = wait(remaining, return_when=FIRST_COMPLETED)
+            for fut in sorted(done, key=lambda f: futures[f].id):
+                e = futures[fut]
+                try:
+                    out = fut.result()
+                except Exception as exc:  # the executor itself failed (worker died, pickling)
+                    out = {
+                        "success": False,
+                        "message": f"{type(exc).__name__}: {exc}",
+                        "best_cost": None,
+                        "best_control": None,
+                        "windows": [],
+                        "series": {},
+                        "wall_time_s": None,
+                    }
+                self._record(store, opt, e, out)
+                if cb.on_evaluation:
+                    cb.on_evaluation(e, out)
+
+    def _record(
+        self, store: Store, opt: BatchBayesianOptimizer, e: EvaluationRecord, out: dict[str, Any]
+    ) -> None:
+        windows = [
+            Window(
+                k=w["k"],
+                control=w["control"],
+                cost=w["cost"] if w["cost"] is not None and math.isfinite(w["cost"]) else None,
+                success=w["success"],
+                message=w["message"],
+                info=w.get("info", {}),
+            )
+            for w in out.get("windows", [])
+        ]
+        summary = {k: v for k, v in out.items() if k != "windows"}
+        cost = out.get("best_cost")
+        ok = out.get("success") and cost is not None and math.isfinite(cost)
+        if ok:
+            store.complete(
+                e.id,
+                cost,
+                control_best=out["best_control"],
+                result=summary,
+                wall_time_s=out.get("wall_time_s"),
+                windows=windows,
+            )
+            opt.tell([e.design], [cost])
+        else:
+            reason = out.get("message") or "evaluation failed"
+            store.fail(
+                e.id, reason, result=summary, wall_time_s=out.get("wall_time_s"), windows=windows
+            )
+            if self.failure_cost is not None:
+                opt.tell([e.design], [float(self.failure_cost)])
+            else:
+                opt.tell_failed([e.design], reason)
+
+    def _result(
+        self, store: Store, run_id: int, opt: BatchBayesianOptimizer, converged: bool, reason: str
+    ) -> CoDesignResult:
+        evals = store.evaluations(run_id)
+        done = [e for e in evals if e.state.value == "complete"]
+        best = min(done, key=lambda e: (e.cost, e.id)) if done else None
+        history = [
+            {
+                "id": e.id,
+                "iteration": e.iteration,
+                "index": e.index,
+                "design": e.design,
+                "state": e.state.value,
+                "cost": e.cost,
+                "control_best": e.control_best,
+                "failure_reason": e.failure_reason,
+                "wall_time_s": e.wall_time_s,
+            }
+            for e in evals
+        ]
+        return CoDesignResult(
+            run_name=self.run_name,
+            batch_size=self.batch_size,
+            iterations=opt.iteration,
+            evaluations=len(evals),
+            failures=sum(e.state.value == "failed" for e in evals),
+            best_design=best.design if best else None,
+            best_control=best.control_best if best else None,
+            best_cost=best.cost if best else None,
+            converged=converged,
+            stop_reason=reason,
+            best_per_iteration=opt.best_per_iteration(),
+            history=history,
+        )

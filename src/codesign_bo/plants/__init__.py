@@ -1,0 +1,1 @@
+"""Plants: the BAT case study (:mod:`.bat`) and a toy plant with closed-form answers (:mod:`.toy`)."""
