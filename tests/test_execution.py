@@ -44,8 +44,17 @@ KINDS = [
 ]
 
 
+@pytest.fixture(scope="module")
+def dask_executor():
+    with make_executor("dask", workers=2) as ex:
+        yield ex
+
+
 @pytest.fixture(scope="module", params=KINDS)
 def executor(request):
+    if request.param == "dask":
+        yield request.getfixturevalue("dask_executor")
+        return
     with make_executor(request.param, workers=None if request.param == "serial" else 2) as ex:
         yield ex
 
@@ -82,20 +91,13 @@ def test_serial_runs_at_submit_time():
         ex.submit(calls.append, 2)
 
 
-def test_process_workers_cap_threads():
+def test_process_pool_caps_threads_and_shuts_down():
     with make_executor("process", workers=1) as ex:
-        assert ex.submit(thread_cap, 0).result(timeout=60) in (
-            "1",
-            os.environ.get("OMP_NUM_THREADS"),
-        )
-    assert available_cores() >= 1
-
-
-def test_context_manager_shuts_down():
-    with make_executor("process", workers=1) as ex:
-        assert ex.submit(pure, 1.0).result(timeout=60) == pure(1.0)
-    with pytest.raises(RuntimeError):
+        cap = ex.submit(thread_cap, 0).result(timeout=60)
+        assert cap in ("1", os.environ.get("OMP_NUM_THREADS"))
+    with pytest.raises(RuntimeError):  # leaving the block shut the pool down
         ex.submit(pure, 1.0)
+    assert available_cores() >= 1
 
 
 @pytest.mark.skipif(not HAS_DASK, reason="dask not installed")
@@ -108,18 +110,14 @@ def test_dask_context_manager_closes_cluster():
 
 
 @pytest.mark.skipif(not HAS_DASK, reason="dask not installed")
-def test_dask_address_does_not_close_a_cluster_it_did_not_create():
-    from distributed import LocalCluster
-
-    with LocalCluster(
-        n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0"
-    ) as cluster:
-        with make_executor("dask", address=cluster.scheduler_address) as ex:
-            assert list(ex.map(pure, INPUTS[:3])) == EXPECTED[:3]
-            assert ex.cluster is None
-        assert cluster.status.name == "running"
-        with make_executor("dask", address=cluster.scheduler_address) as ex:
-            assert ex.submit(pure, 0.5).result(timeout=60) == pure(0.5)
+def test_dask_address_does_not_close_a_cluster_it_did_not_create(dask_executor):
+    address = dask_executor.cluster.scheduler_address
+    with make_executor("dask", address=address) as ex:
+        assert list(ex.map(pure, INPUTS[:3])) == EXPECTED[:3]
+        assert ex.cluster is None
+    assert ex.client.status in ("closed", "closing")  # its own client is closed ...
+    assert dask_executor.cluster.status.name == "running"  # ... the cluster is not
+    assert dask_executor.submit(pure, 0.5).result(timeout=60) == pure(0.5)
 
 
 @pytest.mark.parametrize(

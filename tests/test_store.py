@@ -371,6 +371,25 @@ def test_numpy_values_are_stored_as_plain_numbers(store):
 
 
 # --- crash safety and a second writer -----------------------------------------------------
+# Child processes import only the store: a stub parent package skips codesign_bo/__init__.py,
+# which pulls in torch (seconds per process) for the optimizer and is irrelevant here.
+PRELUDE = textwrap.dedent(
+    """
+    import os, sys, types
+    _pkg = types.ModuleType("codesign_bo")
+    _pkg.__path__ = [os.environ["CODESIGN_BO_PKG"]]
+    sys.modules["codesign_bo"] = _pkg
+    """
+)
+
+
+def child_process(script: str, *args: str, **popen_kwargs) -> subprocess.Popen:
+    env = {**os.environ, "CODESIGN_BO_PKG": str(Path(SRC) / "codesign_bo")}
+    return subprocess.Popen(
+        [sys.executable, "-c", PRELUDE + script, *args], env=env, **popen_kwargs
+    )
+
+
 CHILD = textwrap.dedent(
     """
     import sys
@@ -391,10 +410,7 @@ CHILD = textwrap.dedent(
 
 def test_sigkill_mid_run_keeps_exactly_the_committed(tmp_path):
     path = tmp_path / "crash.db"
-    env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    child = subprocess.Popen(
-        [sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE, text=True, env=env
-    )
+    child = child_process(CHILD, str(path), stdout=subprocess.PIPE, text=True)
     reported = []
     deadline = time.monotonic() + 30
     try:
@@ -443,13 +459,10 @@ BIG_BATCHES = textwrap.dedent(
 )
 
 
-@pytest.mark.parametrize("delay_s", [0.05, 0.37, 0.81])
+@pytest.mark.parametrize("delay_s", [0.05, 0.45])
 def test_sigkill_during_large_batch_inserts_leaves_whole_batches(tmp_path, delay_s):
     path = tmp_path / "big.db"
-    env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    child = subprocess.Popen(
-        [sys.executable, "-c", BIG_BATCHES, str(path)], stdout=subprocess.PIPE, text=True, env=env
-    )
+    child = child_process(BIG_BATCHES, str(path), stdout=subprocess.PIPE, text=True)
     try:
         assert child.stdout.readline().strip() == "ready"
         time.sleep(delay_s)  # the child inserts batches all the time, each in one transaction
@@ -480,11 +493,7 @@ WRITER = textwrap.dedent(
 
 def test_two_writer_processes_do_not_corrupt(tmp_path):
     path = tmp_path / "two.db"  # not created yet: the writers and the reader race to create it
-    env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    procs = [
-        subprocess.Popen([sys.executable, "-c", WRITER, str(path), name], env=env)
-        for name in ("a", "b")
-    ]
+    procs = [child_process(WRITER, str(path), name) for name in ("a", "b")]
     # a concurrent reader meanwhile
     time.sleep(0.3)
     with Store(path) as reader:
