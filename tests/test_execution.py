@@ -10,7 +10,7 @@ from concurrent.futures import Future
 import pytest
 
 from codesign_bo import InvalidInputError
-from codesign_bo.execution import SerialExecutor, available_cores, make_executor
+from codesign_bo.execution import DaskExecutor, SerialExecutor, available_cores, make_executor
 
 HAS_DASK = importlib.util.find_spec("distributed") is not None
 INPUTS = [0.0, 0.1, 1.0 / 3.0, 2.5, -7.25, 1e-300, 123456.789]
@@ -44,19 +44,30 @@ KINDS = [
 ]
 
 
+# Worker processes are expensive to start (each imports the package, torch included), so each
+# kind gets one executor per module, shared by the tests.
+@pytest.fixture(scope="module")
+def process_executor():
+    with make_executor("process", workers=2) as ex:
+        yield ex
+
+
 @pytest.fixture(scope="module")
 def dask_executor():
     with make_executor("dask", workers=2) as ex:
         yield ex
+    # leaving the block closed what make_executor created
+    assert ex.client.status in ("closed", "closing")
+    assert ex.cluster.status.name in ("closed", "closing")
 
 
 @pytest.fixture(scope="module", params=KINDS)
 def executor(request):
-    if request.param == "dask":
-        yield request.getfixturevalue("dask_executor")
-        return
-    with make_executor(request.param, workers=None if request.param == "serial" else 2) as ex:
-        yield ex
+    if request.param == "serial":
+        with make_executor("serial") as ex:
+            yield ex
+    else:
+        yield request.getfixturevalue(f"{request.param}_executor")
 
 
 def test_map_gives_identical_results(executor):
@@ -91,22 +102,44 @@ def test_serial_runs_at_submit_time():
         ex.submit(calls.append, 2)
 
 
-def test_process_pool_caps_threads_and_shuts_down():
-    with make_executor("process", workers=1) as ex:
-        cap = ex.submit(thread_cap, 0).result(timeout=60)
-        assert cap in ("1", os.environ.get("OMP_NUM_THREADS"))
-    with pytest.raises(RuntimeError):  # leaving the block shut the pool down
-        ex.submit(pure, 1.0)
+def test_process_workers_cap_threads(process_executor):
+    caps = set(process_executor.map(thread_cap, range(4)))
+    assert caps == {os.environ.get("OMP_NUM_THREADS", "1")}
     assert available_cores() >= 1
 
 
-@pytest.mark.skipif(not HAS_DASK, reason="dask not installed")
-def test_dask_context_manager_closes_cluster():
-    with make_executor("dask", workers=1) as ex:
-        assert ex.submit(pure, 2.0).result(timeout=60) == pure(2.0)
-        client, cluster = ex.client, ex.cluster
-    assert client.status in ("closed", "closing")
-    assert cluster.status.name in ("closed", "closing")
+def test_process_pool_context_manager_shuts_down():
+    with make_executor("process", workers=1) as ex:  # no task, so no worker is started
+        pass
+    with pytest.raises(RuntimeError):
+        ex.submit(pure, 1.0)
+
+
+class _Fake:
+    def __init__(self, log, name):
+        self.log, self.name = log, name
+
+    def close(self):
+        self.log.append(f"{self.name}.close")
+
+    def shutdown(self, wait=True):
+        self.log.append(f"{self.name}.shutdown")
+
+    def get_executor(self, pure):
+        assert pure is False  # a stochastic evaluation submitted twice must run twice
+        return _Fake(self.log, "executor")
+
+
+def test_dask_executor_shutdown_closes_what_it_owns_once():
+    log = []
+    with DaskExecutor(_Fake(log, "client"), _Fake(log, "cluster")):
+        pass
+    assert log == ["executor.shutdown", "client.close", "cluster.close"]
+    log.clear()
+    ex = DaskExecutor(_Fake(log, "client"))  # given an address: no cluster of its own
+    ex.shutdown()
+    ex.shutdown()
+    assert log == ["executor.shutdown", "client.close"]
 
 
 @pytest.mark.skipif(not HAS_DASK, reason="dask not installed")
