@@ -260,6 +260,62 @@ def test_reopen_keeps_everything_and_resume(tmp_path):
     store.close()
 
 
+class Crash(Exception):
+    pass
+
+
+def orchestrate(store, name, n_batches, batch_size, evaluate, crash_at=None):
+    """The resume recipe of the package docstring, as an orchestrator would run it."""
+    run = store.find_run(name)
+    run = store.create_run(name, {"batch_size": batch_size}) if run is None else run.id
+    store.requeue_running(run)
+    steps = 0
+    while True:
+        todo = store.evaluations(run, state="pending")
+        if not todo:
+            it = store.next_iteration(run)
+            if it == n_batches:
+                return run
+            store.add_batch(run, it, [{"x": it * 10.0 + i} for i in range(batch_size)])
+            continue
+        for e in todo:
+            store.mark_running(e.id)
+            steps += 1
+            if steps == crash_at:  # crash before the evaluation runs
+                raise Crash
+            cost = evaluate(e.design)
+            steps += 1
+            if steps == crash_at:  # crash after it ran, before its result was stored
+                raise Crash
+            store.complete(e.id, cost)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(1, 25), max_size=3))
+def test_resume_after_crashes_neither_loses_nor_repeats(crash_points):
+    calls = []
+    with Store.memory() as store:
+
+        def evaluate(design):
+            finished = [e.design for e in store.evaluations("r", state="complete")]
+            assert design not in finished, "a finished evaluation was repeated"
+            calls.append(design["x"])
+            return design["x"] ** 2
+
+        for crash_at in [*crash_points, None]:
+            try:
+                run = orchestrate(store, "r", 4, 3, evaluate, crash_at)
+            except Crash:
+                continue
+        evs = store.evaluations(run)
+        assert len(evs) == 12 and all(e.state is EvaluationState.COMPLETE for e in evs)
+        assert {e.design["x"] for e in evs} == set(calls)  # none lost
+        # only an evaluation whose result was not yet stored when a crash hit runs twice
+        assert len(calls) - 12 <= sum(1 for c in crash_points if c % 2 == 0)
+        assert all(e.cost == e.design["x"] ** 2 for e in evs)
+        assert store.best(run).design == {"x": 0.0}
+
+
 # --- schema version -----------------------------------------------------------------------
 def test_schema_version_recorded_and_checked(tmp_path):
     path = tmp_path / "v.db"

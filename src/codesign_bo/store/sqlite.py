@@ -668,6 +668,21 @@ class Store:
         ]
 
     # --- summaries ------------------------------------------------------------------
+    def best(self, run: int | str) -> EvaluationRecord | None:
+        """The complete evaluation of ``run`` with the lowest cost ``J`` (first on ties), or None.
+
+        >>> s = Store.memory(); r = s.create_run("r"); a, b = s.add_batch(r, 0, [{"x": 1}, {"x": 2}])
+        >>> s.complete(a, 3.0); s.complete(b, 2.0); s.best(r).design
+        {'x': 2}
+        """
+        run_id = self._run_id(run)
+        rows = self._read(
+            f"SELECT {_EVAL_COLUMNS} FROM evaluations WHERE run_id = ? AND state = 'complete' "
+            "ORDER BY cost, iteration, idx LIMIT 1",
+            (run_id,),
+        )
+        return self._evaluation(rows[0]) if rows else None
+
     def counts(self, run: int | str) -> dict[str, int]:
         """Number of evaluations of ``run`` in each state.
 
