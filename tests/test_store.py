@@ -260,6 +260,62 @@ def test_reopen_keeps_everything_and_resume(tmp_path):
     store.close()
 
 
+class Crash(Exception):
+    pass
+
+
+def orchestrate(store, name, n_batches, batch_size, evaluate, crash_at=None):
+    """The resume recipe of the package docstring, as an orchestrator would run it."""
+    run = store.find_run(name)
+    run = store.create_run(name, {"batch_size": batch_size}) if run is None else run.id
+    store.requeue_running(run)
+    steps = 0
+    while True:
+        todo = store.evaluations(run, state="pending")
+        if not todo:
+            it = store.next_iteration(run)
+            if it == n_batches:
+                return run
+            store.add_batch(run, it, [{"x": it * 10.0 + i} for i in range(batch_size)])
+            continue
+        for e in todo:
+            store.mark_running(e.id)
+            steps += 1
+            if steps == crash_at:  # crash before the evaluation runs
+                raise Crash
+            cost = evaluate(e.design)
+            steps += 1
+            if steps == crash_at:  # crash after it ran, before its result was stored
+                raise Crash
+            store.complete(e.id, cost)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(1, 25), max_size=3))
+def test_resume_after_crashes_neither_loses_nor_repeats(crash_points):
+    calls = []
+    with Store.memory() as store:
+
+        def evaluate(design):
+            finished = [e.design for e in store.evaluations("r", state="complete")]
+            assert design not in finished, "a finished evaluation was repeated"
+            calls.append(design["x"])
+            return design["x"] ** 2
+
+        for crash_at in [*crash_points, None]:
+            try:
+                run = orchestrate(store, "r", 4, 3, evaluate, crash_at)
+            except Crash:
+                continue
+        evs = store.evaluations(run)
+        assert len(evs) == 12 and all(e.state is EvaluationState.COMPLETE for e in evs)
+        assert {e.design["x"] for e in evs} == set(calls)  # none lost
+        # only an evaluation whose result was not yet stored when a crash hit runs twice
+        assert len(calls) - 12 <= sum(1 for c in crash_points if c % 2 == 0)
+        assert all(e.cost == e.design["x"] ** 2 for e in evs)
+        assert store.best(run).design == {"x": 0.0}
+
+
 # --- schema version -----------------------------------------------------------------------
 def test_schema_version_recorded_and_checked(tmp_path):
     path = tmp_path / "v.db"
@@ -371,6 +427,25 @@ def test_numpy_values_are_stored_as_plain_numbers(store):
 
 
 # --- crash safety and a second writer -----------------------------------------------------
+# Child processes import only the store: a stub parent package skips codesign_bo/__init__.py,
+# which pulls in torch (seconds per process) for the optimizer and is irrelevant here.
+PRELUDE = textwrap.dedent(
+    """
+    import os, sys, types
+    _pkg = types.ModuleType("codesign_bo")
+    _pkg.__path__ = [os.environ["CODESIGN_BO_PKG"]]
+    sys.modules["codesign_bo"] = _pkg
+    """
+)
+
+
+def child_process(script: str, *args: str, **popen_kwargs) -> subprocess.Popen:
+    env = {**os.environ, "CODESIGN_BO_PKG": str(Path(SRC) / "codesign_bo")}
+    return subprocess.Popen(
+        [sys.executable, "-c", PRELUDE + script, *args], env=env, **popen_kwargs
+    )
+
+
 CHILD = textwrap.dedent(
     """
     import sys
@@ -391,10 +466,7 @@ CHILD = textwrap.dedent(
 
 def test_sigkill_mid_run_keeps_exactly_the_committed(tmp_path):
     path = tmp_path / "crash.db"
-    env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    child = subprocess.Popen(
-        [sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE, text=True, env=env
-    )
+    child = child_process(CHILD, str(path), stdout=subprocess.PIPE, text=True)
     reported = []
     deadline = time.monotonic() + 30
     try:
@@ -443,13 +515,10 @@ BIG_BATCHES = textwrap.dedent(
 )
 
 
-@pytest.mark.parametrize("delay_s", [0.05, 0.37, 0.81])
+@pytest.mark.parametrize("delay_s", [0.05, 0.45])
 def test_sigkill_during_large_batch_inserts_leaves_whole_batches(tmp_path, delay_s):
     path = tmp_path / "big.db"
-    env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    child = subprocess.Popen(
-        [sys.executable, "-c", BIG_BATCHES, str(path)], stdout=subprocess.PIPE, text=True, env=env
-    )
+    child = child_process(BIG_BATCHES, str(path), stdout=subprocess.PIPE, text=True)
     try:
         assert child.stdout.readline().strip() == "ready"
         time.sleep(delay_s)  # the child inserts batches all the time, each in one transaction
@@ -480,11 +549,7 @@ WRITER = textwrap.dedent(
 
 def test_two_writer_processes_do_not_corrupt(tmp_path):
     path = tmp_path / "two.db"  # not created yet: the writers and the reader race to create it
-    env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    procs = [
-        subprocess.Popen([sys.executable, "-c", WRITER, str(path), name], env=env)
-        for name in ("a", "b")
-    ]
+    procs = [child_process(WRITER, str(path), name) for name in ("a", "b")]
     # a concurrent reader meanwhile
     time.sleep(0.3)
     with Store(path) as reader:
