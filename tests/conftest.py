@@ -1,7 +1,6 @@
 import warnings
 
 import pytest
-import torch
 
 
 @pytest.fixture(autouse=True)
@@ -10,6 +9,3 @@ def _quiet_optimizer_warnings():
         warnings.filterwarnings("ignore", category=RuntimeWarning, module="botorch")
         warnings.filterwarnings("ignore", message=".*requires_grad.*")
         yield
-
-
-torch.set_default_dtype(torch.float64)

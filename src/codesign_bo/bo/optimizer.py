@@ -33,7 +33,7 @@ from botorch.optim import optimize_acqf
 from ..errors import InvalidInputError, StateError
 from ..space import Space
 from .acquisition import log_expected_improvement
-from .penalization import LocalPenalization, estimate_lipschitz, estimate_max
+from .penalization import LocalPenalization, estimate_lipschitz, estimate_max, sobol, sobol_engine
 from .stopping import ConvergenceRule, StopStatus
 from .surrogate import Kernel, fit_gp, gp_hyperparameters, log_marginal_likelihood
 
@@ -122,6 +122,10 @@ class BatchBayesianOptimizer:
     min_distance:
         Unit-cube distance under which a suggestion counts as a duplicate of an observed,
         failed or pending design; duplicates are never suggested.
+    torch_threads:
+        Intra-op threads torch may use while a batch is chosen.  The GP systems here are tiny,
+        so threads only add synchronization; on a loaded 2-core machine one thread made the
+        inner loop ten times faster (``benchmarks/bo_synthetic.py`` measures the selection time).
     """
 
     def __init__(
@@ -137,6 +141,7 @@ class BatchBayesianOptimizer:
         num_restarts: int = 6,
         raw_samples: int = 256,
         min_distance: float = 1e-6,
+        torch_threads: int = 1,
     ) -> None:
         if not isinstance(space, Space):
             raise InvalidInputError("space", f"expected a Space, got {type(space).__name__}")
@@ -166,6 +171,7 @@ class BatchBayesianOptimizer:
         self.num_restarts = int(num_restarts)
         self.raw_samples = int(raw_samples)
         self.min_distance = float(min_distance)
+        self.torch_threads = int(torch_threads)
         self._evals: list[Evaluation] = []
         self._batches: list[BatchRecord] = []
         self.model_ = None
@@ -243,6 +249,14 @@ class BatchBayesianOptimizer:
         if n is not None and (isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1):
             raise InvalidInputError("n", f"must be None or an integer >= 1, got {n!r}")
         extra = [self.space.validate(p, field="pending") for p in (pending or [])]
+        threads = torch.get_num_threads()
+        torch.set_num_threads(self.torch_threads)
+        try:
+            return self._ask(n, extra)
+        finally:
+            torch.set_num_threads(threads)
+
+    def _ask(self, n: int | None, extra: list[dict[str, float]]) -> list[dict[str, float]]:
         t0 = time.perf_counter()
         iteration = self.iteration
         seed = _seed_for(self.seed, iteration)
@@ -284,13 +298,13 @@ class BatchBayesianOptimizer:
 
     def _space_filling(self, n: int, extra: Sequence[Mapping[str, float]]) -> list[torch.Tensor]:
         n_before = sum(e.kind in ("initial", "space-filling") for e in self._evals)
-        engine = torch.quasirandom.SobolEngine(self.space.dim, scramble=True, seed=self.seed)
+        engine = sobol_engine(self.space.dim, self.seed)
         if n_before:
             engine.fast_forward(n_before)
         taken = self._taken(extra)
         out: list[torch.Tensor] = []
         while len(out) < n:
-            x = engine.draw(1, dtype=torch.float64)[0]
+            x = torch.from_numpy(engine.random(1))[0]
             if self._is_new(x, taken):
                 out.append(x)
                 taken = torch.cat([taken, x[None]])
@@ -361,11 +375,7 @@ class BatchBayesianOptimizer:
             bounds = torch.stack([torch.zeros(d), torch.ones(d)]).to(torch.float64)
             # Raw samples and their base acquisition are computed once per batch; each greedy
             # step only adds the (cheap) penalties to pick its starting points (Algorithm 3).
-            raw = (
-                torch.quasirandom.SobolEngine(d, scramble=True, seed=seed % (2**31))
-                .draw(self.raw_samples, dtype=torch.float64)
-                .unsqueeze(-2)
-            )
+            raw = sobol(d, self.raw_samples, seed).unsqueeze(-2)
             with torch.no_grad():
                 raw_base = base(raw)
             # In one dimension the acquisition is maximized exactly on a fine grid (spacing
@@ -413,9 +423,9 @@ class BatchBayesianOptimizer:
 
     def _best_new_point(self, acq, taken, seed) -> tuple[torch.Tensor, torch.Tensor]:
         """Fallback when the optimizer lands on a taken design: best Sobol point that is new."""
-        engine = torch.quasirandom.SobolEngine(self.space.dim, scramble=True, seed=seed % (2**31))
+        engine = sobol_engine(self.space.dim, seed)
         while True:
-            cand = engine.draw(max(1024, 64 * self.space.dim), dtype=torch.float64)
+            cand = torch.from_numpy(engine.random(max(1024, 64 * self.space.dim)))
             dist = (
                 torch.cdist(cand, taken).min(dim=-1).values
                 if taken.numel()
@@ -562,6 +572,7 @@ class BatchBayesianOptimizer:
                 "num_restarts": self.num_restarts,
                 "raw_samples": self.raw_samples,
                 "min_distance": self.min_distance,
+                "torch_threads": self.torch_threads,
                 "convergence": asdict(self.convergence),
             },
             "history": self.history,

@@ -30,6 +30,7 @@ from botorch.acquisition import AcquisitionFunction
 from botorch.models.model import Model
 from scipy.optimize import minimize
 from scipy.special import erfc
+from scipy.stats import qmc
 from torch import Tensor
 
 __all__ = [
@@ -39,12 +40,24 @@ __all__ = [
     "estimate_max",
     "local_penalizer",
     "posterior_mean_gradient_norm",
+    "sobol",
+    "sobol_engine",
 ]
 
 #: Smoothing length inside ``||p - p_j||`` so the gradient is finite at ``p = p_j``.
 DISTANCE_EPS = 1e-9
 #: Smallest width ``s_j`` (unit-cube length) so a zero posterior deviation cannot divide by zero.
 MIN_WIDTH = 1e-12
+
+
+def sobol_engine(d: int, seed: int) -> qmc.Sobol:
+    """A scrambled Sobol engine (SciPy's: float64 whatever torch's default dtype is)."""
+    return qmc.Sobol(d=d, scramble=True, seed=int(seed) % 2**32)
+
+
+def sobol(d: int, n: int, seed: int) -> Tensor:
+    """``n`` scrambled Sobol points in ``[0, 1]^d`` as a float64 tensor."""
+    return torch.from_numpy(sobol_engine(d, seed).random(n))
 
 
 def local_penalizer(
@@ -109,8 +122,7 @@ def estimate_lipschitz(
     """
     d = X_data.shape[-1]
     n = n_samples if n_samples is not None else min(1000 * d, 8192)
-    sobol = torch.quasirandom.SobolEngine(d, scramble=True, seed=seed).draw(n, dtype=torch.float64)
-    cand = torch.cat([sobol, X_data.to(torch.float64)], dim=0)
+    cand = torch.cat([sobol(d, n, seed), X_data.to(torch.float64)], dim=0)
     with torch.enable_grad():
         norms = posterior_mean_gradient_norm(model, cand).detach()
     raw_max = float(norms.max())

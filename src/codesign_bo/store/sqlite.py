@@ -10,6 +10,7 @@ import math
 import os
 import sqlite3
 import threading
+import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
@@ -147,17 +148,7 @@ class Store:
             raise InvalidInputError("path", f"cannot open store {self.path!r}: {exc}") from None
         self._conn: sqlite3.Connection | None = conn
         try:
-            conn.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
-            conn.execute("PRAGMA foreign_keys = ON")
-            if not self._memory:
-                mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
-                if mode.lower() != "wal":  # pragma: no cover - e.g. some network file systems
-                    raise InvalidInputError(
-                        "path", f"cannot use WAL mode on {self.path!r} (got {mode!r})"
-                    )
-                # durable commits: a lab campaign must survive a power cut, not only a crash
-                conn.execute("PRAGMA synchronous = FULL")
-            ensure_schema(conn, repr(self.path))
+            self._configure(conn)
         except sqlite3.OperationalError as exc:  # locked beyond the busy timeout, read-only ...
             conn.close()
             self._conn = None
@@ -172,6 +163,37 @@ class Store:
             conn.close()
             self._conn = None
             raise
+
+    def _configure(self, conn: sqlite3.Connection) -> None:
+        """Pragmas and schema, retried while another process holds the file.
+
+        Switching a brand-new file to WAL and creating the schema can report "database is
+        locked" at once, without waiting for the busy timeout, when several processes open
+        the same new store together; those attempts are retried until the timeout.
+        """
+        deadline = time.monotonic() + BUSY_TIMEOUT_S
+        delay = 0.005
+        while True:
+            try:
+                conn.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
+                conn.execute("PRAGMA foreign_keys = ON")
+                if not self._memory:
+                    mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
+                    if mode.lower() != "wal":  # pragma: no cover - e.g. network file systems
+                        raise InvalidInputError(
+                            "path", f"cannot use WAL mode on {self.path!r} (got {mode!r})"
+                        )
+                    # durable commits: a lab campaign must survive a power cut, not only a crash
+                    conn.execute("PRAGMA synchronous = FULL")
+                ensure_schema(conn, repr(self.path))
+                return
+            except sqlite3.OperationalError as exc:
+                if "locked" not in str(exc) or time.monotonic() > deadline:
+                    raise
+                if conn.in_transaction:
+                    conn.rollback()
+                time.sleep(delay)
+                delay = min(2 * delay, 0.1)
 
     @classmethod
     def memory(cls) -> Store:
