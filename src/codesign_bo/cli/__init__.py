@@ -39,7 +39,7 @@ def _root(
 
 
 # Command modules register themselves on `app` when imported.
-# (none yet)
+from . import simulate as _simulate  # noqa: E402,F401
 
 
 def main() -> None:

@@ -1,0 +1,1 @@
+"""Plants: the case-study simulators behind the :mod:`codesign_bo.nested.protocols` seam."""
