@@ -80,12 +80,17 @@ def test_trim_matches_static_balance(design, theta_sp):
 
 
 def test_nominal_trim_near_sheet_hand_calculation():
-    # sheet: zenith ~31/21/17 deg at theta_sp 0/6/12, total tension 1.5 to 2.8 N
-    for theta, expected in ((0.0, 31.0), (6.0, 21.0), (12.0, 17.0)):
+    # sheet (hand calculation with linear lift): zenith ~31/21/17 deg at theta_sp 0/6/12 and
+    # total tension 1.5 to 2.8 N.  The model's gentle stall (aero.py) already takes lift off at
+    # 12 deg, hence the wider tolerance there (documented in docs/bat-model.md).
+    zen = []
+    for theta, expected, tol in ((0.0, 31.0, 3.0), (6.0, 21.0, 4.0), (12.0, 17.0, 6.0)):
         s = checks.static_balance(NOMINAL, theta)
-        assert abs(s.zenith_deg - expected) < 4.0
+        zen.append(s.zenith_deg)
+        assert abs(s.zenith_deg - expected) < tol, (theta, s.zenith_deg)
         assert 1.3 < s.tensions.sum() < 2.8
         assert np.all(s.tensions > 0)
+    assert zen[0] > zen[1] > zen[2]
 
 
 def test_mixing_matrix_is_the_papers():

@@ -90,12 +90,21 @@ SHEET: dict[str, Quantity] = {
     "V_CD0": Quantity(0.03, "-", "vertical stabilizer profile drag"),
     "V_k": Quantity(1.0 / (math.pi * 0.8 * 2.0), "-", "induced drag, effective AR 2"),
     "V_stall": Quantity(math.radians(15.0), "rad", "as the horizontal stabilizer"),
-    "V_pos": Quantity((-0.085, 0.0, 0.045), "m", "vertical stabilizer center of pressure"),
+    "V_pos": Quantity(
+        (-0.085, 0.0, 0.0),
+        "m",
+        "vertical fins' center of pressure. Refined from the sheet's z = +0.045 m: upper and lower "
+        "fins (cruciform tail), so the side force acts at CB height; with a single upper fin the "
+        "side force couples yaw into roll and the twist/azimuth mode was unstable over most of "
+        "the design box (see docs/bat-model.md)",
+    ),
     "stall_sharpness": Quantity(
-        30.0,
+        10.0,
         "1/rad",
-        "M of the sigmoid blending linear and flat-plate coefficients (Beard & McLain, "
-        "Small Unmanned Aircraft, Eq. 4.10): transition over ~2 deg",
+        "M of the sigmoid blending linear and flat-plate coefficients (Beard & McLain, Small "
+        "Unmanned Aircraft, Eq. 4.10). Refined: low-aspect surfaces and ring wings stall gently, "
+        "M = 10 spreads the transition over ~6 deg; with a sharp stall (M = 30, ~2 deg) the best "
+        "theta_sp sat just below the stabilizer's stall angle for every design (degenerate)",
     ),
     # --- tethers and bridle (Eq. 25 to 27) --------------------------------------------------
     "att_center": Quantity((0.060, 0.0, -0.055), "m", "front (center) tether attachment"),
