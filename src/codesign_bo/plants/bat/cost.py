@@ -6,10 +6,11 @@ exact to the integrator.
 
 Weights (the paper gives none): k1 = 1 sets the scale.  k2 and k3 are chosen so that each of the
 three terms contributes about equally at the nominal design (x_cm - x_cb = 0, A_H = 3e-3 m^2),
-theta_sp = 12 deg, under the paper's flow: over a 40 s performance period this model gives
-int Phi^2 dt ~ 5.0 rad^2 s (Phi ~ 20 deg), int (psi - psi_flow)^2 dt ~ 0.22 rad^2 s (rms heading
-error ~ 4.3 deg) and int phi^2 dt ~ 3.0e-3 rad^2 s (rms roll ~ 0.5 deg); k2 = 25 and k3 = 1700
-make the three terms ~5 each.
+theta_sp = 12 deg, under the paper's flow: over a 40 s performance period (after 20 s of settling)
+this model gives int Phi^2 dt ~ 6.4 rad^2 s (Phi ~ 23 deg), int (psi - psi_flow)^2 dt ~ 0.23
+rad^2 s (rms heading error ~ 4.3 deg, about the rms of psi_flow itself: the body does not follow
+the 1 Hz heading swings) and int phi^2 dt ~ 2.4e-3 rad^2 s (rms roll ~ 0.45 deg).  With k2 = 25
+and k3 = 1700 the three terms are 6.4, 5.6 and 4.1.
 """
 
 from __future__ import annotations

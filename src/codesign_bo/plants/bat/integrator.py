@@ -6,7 +6,7 @@ block's start (the decimated time series) and the minimum tether tension over th
 (tensions are recovered at every step).  Windows are ``block.mapaccum(n)`` (no per-step Python),
 batches of designs ``block.map(m)``.
 
-The block function is compiled to C once and cached on disk (``$CODESIGN_BO_CACHE`` or
+The block function is compiled to C (gcc -O2 -march=native -fno-math-errno) once and cached on disk (``$CODESIGN_BO_CACHE`` or
 ``~/.cache/codesign_bo``), keyed by a hash of the generated code, then loaded with
 ``casadi.external``; so each process pays only the load.  Without a C compiler, or with
 ``CODESIGN_BO_JIT=0``, the same function runs in CasADi's SX virtual machine (about 15 times
@@ -52,6 +52,15 @@ class Compiled:
     block: ca.Function  # (x, t0, p) -> (x_next, y_start, min_tension)
     backend: str  # "c" or "sx-vm"
     _windows: dict[tuple[int, int], ca.Function]
+    _trim: ca.Function | None = None
+
+    def trim_function(self) -> ca.Function:
+        """(x[0:15], p) -> (xdot[0:15], d xdot / dx) at t = 0, for the trim solver (cached)."""
+        if self._trim is None:
+            xs, ps = ca.SX.sym("x", NX - 1), ca.SX.sym("p", NP)
+            f = self.rhs(ca.vertcat(xs, 0.0), 0.0, ps)[0 : NX - 1]
+            self._trim = ca.Function("bat_trim", [xs, ps], [f, ca.jacobian(f, xs)])
+        return self._trim
 
     def window(self, n_blocks: int, n_designs: int = 1) -> ca.Function:
         """``n_blocks`` blocks in sequence (mapaccum), for ``n_designs`` designs side by side."""
@@ -107,6 +116,22 @@ def _cache_dir() -> Path:
     return path
 
 
+def _cpu_id() -> str:
+    """CPU model and architecture: the cached library is built with -march=native."""
+    import platform
+
+    model = ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"{platform.machine()} {platform.system()} {model}"
+
+
 def _compile_c(fn: ca.Function) -> ca.Function | None:
     """Generate C for ``fn``, compile it (cached by content hash) and load it; None on failure."""
     compiler = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
@@ -121,7 +146,9 @@ def _compile_c(fn: ca.Function) -> ca.Function | None:
             finally:
                 os.chdir(cwd)
             source = Path(tmp, "bat_block.c").read_text()
-        digest = hashlib.sha256((source + ca.__version__).encode()).hexdigest()[:16]
+        flags = ["-O2", "-march=native", "-fno-math-errno"]
+        key = "\n".join([source, ca.__version__, " ".join(flags), compiler, _cpu_id()])
+        digest = hashlib.sha256(key.encode()).hexdigest()[:16]
         cache = _cache_dir()
         so_path = cache / f"bat_block_{digest}.so"
         if not so_path.exists():
@@ -129,7 +156,7 @@ def _compile_c(fn: ca.Function) -> ca.Function | None:
             c_path.write_text(source)
             tmp_so = cache / f"bat_block_{digest}_{os.getpid()}.so"
             subprocess.run(
-                [compiler, "-O1", "-fPIC", "-shared", str(c_path), "-o", str(tmp_so), "-lm"],
+                [compiler, *flags, "-fPIC", "-shared", str(c_path), "-o", str(tmp_so), "-lm"],
                 check=True,
                 capture_output=True,
             )

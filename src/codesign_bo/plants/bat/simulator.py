@@ -101,18 +101,14 @@ def trim_state(p: np.ndarray, *, x_guess: np.ndarray | None = None) -> tuple[np.
     Solves xdot = 0 for the 15 dynamic states (the cost state is left at 0) by Newton's method
     with the CasADi Jacobian.  Returns ``(x, converged)``.
     """
-    import casadi as ca
     from scipy.optimize import root
 
-    comp = get_compiled()
+    fun = get_compiled().trim_function()
     p0 = np.array(p, dtype=float).copy()
     p0[3] = p0[4] = 0.0
-    x_s = ca.SX.sym("x", NX - 1)
-    f = comp.rhs(ca.vertcat(x_s, 0.0), 0.0, p0)[0 : NX - 1]
-    fun = ca.Function("trim", [x_s], [f, ca.jacobian(f, x_s)])
 
     def eq(z):
-        r, j = fun(z)
+        r, j = fun(z, p0)
         return np.asarray(r).ravel(), np.asarray(j)
 
     guesses = [x_guess[: NX - 1]] if x_guess is not None else []
