@@ -4,7 +4,7 @@ The right-hand side (dynamics.py) is expanded to SX and common subexpressions ar
 *block* function advances ``K`` RK4 steps of ``dt`` and returns the end state, the outputs at the
 block's start (the decimated time series) and the minimum tether tension over the K step starts
 (tensions are recovered at every step).  Windows are ``block.mapaccum(n)`` (no per-step Python),
-batches of designs ``block.map(m)``.
+batches of designs ``window.map(m, "thread")``.
 
 The block function is compiled to C (gcc -O2 -march=native -fno-math-errno) once and cached on disk (``$CODESIGN_BO_CACHE`` or
 ``~/.cache/codesign_bo``), keyed by a hash of the generated code, then loaded with
@@ -63,14 +63,21 @@ class Compiled:
         return self._trim
 
     def window(self, n_blocks: int, n_designs: int = 1) -> ca.Function:
-        """``n_blocks`` blocks in sequence (mapaccum), for ``n_designs`` designs side by side."""
+        """``n_blocks`` blocks in sequence (mapaccum), for ``n_designs`` designs side by side.
+
+        With several designs the inputs and outputs are design-major: design j's samples are
+        columns ``j * n_blocks`` to ``(j + 1) * n_blocks - 1``.
+        """
         key = (n_blocks, n_designs)
         fn = self._windows.get(key)
         if fn is None:
-            base = self.block
-            if n_designs > 1:
-                base = base.map(n_designs, "thread", min(n_designs, os.cpu_count() or 1))
-            fn = base.mapaccum(f"window_{n_blocks}_{n_designs}", n_blocks)
+            if n_designs == 1:
+                fn = self.block.mapaccum(f"window_{n_blocks}", n_blocks)
+            else:
+                # one thread per core, each running whole windows for its designs
+                fn = self.window(n_blocks).map(
+                    n_designs, "thread", min(n_designs, os.cpu_count() or 1)
+                )
             self._windows[key] = fn
         return fn
 

@@ -389,7 +389,7 @@ def simulate_batch(
     *,
     settle_s: float = 0.0,
 ) -> list[SimulationResult]:
-    """Simulate several designs at once: one compiled call, ``block.map`` across the designs."""
+    """Simulate several designs at once: one compiled call, ``map`` across the designs (threads)."""
     designs = [
         PLANT_SPACE.validate(d, field=f"plant_designs[{i}]") for i, d in enumerate(plant_designs)
     ]
@@ -413,11 +413,12 @@ def simulate_batch(
     m = len(designs)
     comp = get_compiled()
     ts = SAMPLE_DT * np.arange(n)
-    t_in = np.repeat(ts, m)[None, :]  # per iteration: the same time for each of the m designs
-    xf, y, tmin = comp.window(n, m)(np.stack(x0s, axis=1), t_in, np.stack(ps, axis=1))
-    xf = np.asarray(xf).reshape(NX, n, m)
-    y = np.asarray(y).reshape(-1, n, m)
-    tmin = np.asarray(tmin).reshape(n, m)
+    t_in = np.tile(ts, m)[None, :]  # design-major: each design's own time row
+    p_in = np.repeat(np.stack(ps, axis=1), n, axis=1)  # the window maps p per sample too
+    xf, y, tmin = comp.window(n, m)(np.stack(x0s, axis=1), t_in, p_in)
+    xf = np.asarray(xf).reshape(NX, m, n).transpose(0, 2, 1)
+    y = np.asarray(y).reshape(-1, m, n).transpose(0, 2, 1)
+    tmin = np.asarray(tmin).reshape(m, n).T
     out = []
     for j in range(m):
         chunk = _Chunk(ts, xf[:, :, j], y[:, :, j], tmin[:, j], x0s[j])
