@@ -190,9 +190,7 @@ def main() -> None:
     fig_curves = savefig(fig, "cost_vs_theta.png")
 
     # time series at the optimum
-    r_opt = simulate(
-        {k: opt[k] for k in ("x_cm_offset", "area_h")}, opt["theta_sp"], 120.0, settle_s=SETTLE
-    )
+    r_opt = simulate({k: opt[k] for k in ("x_cm_offset", "area_h")}, opt["theta_sp"], 30.0)
     axes = r_opt.plot()
     fig_ts = savefig(axes[0].figure, "timeseries_optimum.png")
 

@@ -191,14 +191,14 @@ def advance(x0: np.ndarray, t0: float, p: np.ndarray, n_blocks: int) -> _Chunk:
 
 def _series(chunk: _Chunk, theta_sp_deg: float | np.ndarray) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
-    # states at the sample start: x0 then ends of all but the last sample
+    # outputs and states at the sample starts (aligned with t)
     for i, name in enumerate(OUTPUT_NAMES):
         out[name] = chunk.y[i].copy()
     for i, name in enumerate(STATE_NAMES[:6]):
         out[name] = chunk.x_start[i].copy()
     out["heading_error"] = out["heading"] - out["psi_flow"]
     out["min_tension"] = chunk.tmin.copy()
-    out["cost_cumulative"] = chunk.x[NX - 1].copy()
+    out["cost_cumulative"] = chunk.x_start[NX - 1].copy()
     out["theta_sp"] = np.broadcast_to(np.radians(theta_sp_deg), chunk.t.shape).astype(float)
     for name in list(out):
         if name in ANGLE_NAMES:
@@ -309,7 +309,6 @@ def _finish(
     duration: float,
     settle_s: float,
     trimmed: bool,
-    j_start: float = 0.0,
 ) -> SimulationResult:
     fail_idx, msg = check_failure(chunk.t, chunk.y, chunk.x, chunk.tmin)
     n = chunk.t.size if fail_idx is None else fail_idx + 1
@@ -318,6 +317,7 @@ def _finish(
     success = fail_idx is None
     n_settle = int(round(settle_s / SAMPLE_DT))
     if success and n > 0:
+        j_start = float(chunk.x0[NX - 1])
         j_settle = j_start if n_settle == 0 else float(chunk.x[NX - 1, n_settle - 1])
         cost = float(chunk.x[NX - 1, -1]) - j_settle
         perf = slice(n_settle, n)
