@@ -47,7 +47,9 @@ class WindowResult:
 class Session(Protocol):
     """One running simulation or experiment for a fixed plant design."""
 
-    def run_window(self, control: Mapping[str, float], settle_s: float, perform_s: float) -> WindowResult:
+    def run_window(
+        self, control: Mapping[str, float], settle_s: float, perform_s: float
+    ) -> WindowResult:
         """Hold ``control`` for ``settle_s + perform_s`` seconds; return the performance-period cost."""
         ...
 

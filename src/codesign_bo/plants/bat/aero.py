@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from ._types import Expr
 from .parameters import value
 
 __all__ = ["stall_blend", "lift_drag_coefficients", "planar_surface_force", "fuselage_force"]
@@ -23,7 +24,7 @@ __all__ = ["stall_blend", "lift_drag_coefficients", "planar_surface_force", "fus
 _EPS = 1e-9
 
 
-def stall_blend(alpha, alpha_stall):
+def stall_blend(alpha: Expr, alpha_stall: float) -> Expr:
     """Sigmoid weight of the post-stall model: ~0 for abs(alpha) < alpha_stall, ~1 beyond."""
     m = value("stall_sharpness")
     a = ca.exp(-m * (alpha - alpha_stall))
@@ -31,7 +32,9 @@ def stall_blend(alpha, alpha_stall):
     return (1 + a + b) / ((1 + a) * (1 + b))
 
 
-def lift_drag_coefficients(alpha, cla, cd0, k, alpha_stall):
+def lift_drag_coefficients(
+    alpha: Expr, cla: float, cd0: float, k: float, alpha_stall: float
+) -> tuple[Expr, Expr]:
     """(C_L, C_D) of one lifting component at angle of attack ``alpha`` (rad)."""
     sigma = stall_blend(alpha, alpha_stall)
     sa = ca.sin(alpha)
@@ -42,7 +45,7 @@ def lift_drag_coefficients(alpha, cla, cd0, k, alpha_stall):
     return cl, cd
 
 
-def _in_plane(a, axis):
+def _in_plane(a: Expr, axis: int) -> tuple[Expr, Expr, Expr]:
     """Angle of attack, in-plane speed and unit vectors for the plane spanned by x and ``axis``."""
     ax, an = a[0], a[axis]
     speed2 = ca.sqrt(ax**2 + an**2 + _EPS**2)
@@ -54,7 +57,16 @@ def _in_plane(a, axis):
     return alpha, speed2, lift_dir
 
 
-def planar_surface_force(a, axis, area, cla, cd0, k, alpha_stall, offset=0.0):
+def planar_surface_force(
+    a: Expr,
+    axis: int,
+    area: Expr,
+    cla: float,
+    cd0: float,
+    k: float,
+    alpha_stall: float,
+    offset: float = 0.0,
+) -> Expr:
     """Body-frame force on a planar surface with normal body ``axis`` (2: horizontal, 1: vertical).
 
     ``a`` is the body-frame velocity of the surface point relative to the water (3-vector).  Lift
@@ -69,7 +81,7 @@ def planar_surface_force(a, axis, area, cla, cd0, k, alpha_stall, offset=0.0):
     return q2 * area * cl * lift_dir - 0.5 * rho * area * cd * speed * a
 
 
-def fuselage_force(a):
+def fuselage_force(a: Expr) -> Expr:
     """Body-frame force of the shroud (ring wing) at its aerodynamic center.
 
     The axisymmetric ring lifts in both planes with the same lift curve (lateral mirrors
@@ -83,14 +95,14 @@ def fuselage_force(a):
     return f_vert + f_side - 0.5 * rho * a_ref * value("fus_CD0") * speed * a
 
 
-def horizontal_stabilizer_force(a, area_h):
+def horizontal_stabilizer_force(a: Expr, area_h: Expr) -> Expr:
     """Body-frame force of the horizontal stabilizer of area ``area_h`` (the A_H of Eq. 34)."""
     return planar_surface_force(
         a, 2, area_h, value("H_CLa"), value("H_CD0"), value("H_k"), value("H_stall")
     )
 
 
-def vertical_stabilizer_force(a):
+def vertical_stabilizer_force(a: Expr) -> Expr:
     """Body-frame force of the vertical stabilizer (A_V of Eq. 34, fixed)."""
     return planar_surface_force(
         a, 1, value("V_area"), value("V_CLa"), value("V_CD0"), value("V_k"), value("V_stall")

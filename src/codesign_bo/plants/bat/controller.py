@@ -16,6 +16,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ._types import Expr
 from .parameters import value
 
 __all__ = ["MIXING_MATRIX", "lead_filter", "mix", "loop_gains"]
@@ -29,7 +30,7 @@ def loop_gains(loop: str) -> tuple[float, float, float]:
     return value(f"kp_{loop}"), value(f"kd_{loop}"), value(f"tau_{loop}")
 
 
-def lead_filter(error, w, loop: str):
+def lead_filter(error: Expr, w: Expr, loop: str) -> tuple[Expr, Expr]:
     """Output and filter-state derivative of one lead-filtered PD loop (Eq. 36 to 38)."""
     kp, kd, tau = loop_gains(loop)
     out = (kd / tau) * error + (kp - kd / tau) * w
@@ -37,6 +38,6 @@ def lead_filter(error, w, loop: str):
     return out, dw
 
 
-def mix(v):
+def mix(v: Expr) -> Expr:
     """Tether release speeds [u_center, u_stbd, u_port] from [v_z, v_theta, v_phi] (Eq. 39)."""
     return ca.DM(MIXING_MATRIX) @ v

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from ._types import Expr
 from .parameters import value
 
 __all__ = ["K1", "K2", "K3", "wrap_angle", "cost_integrand"]
@@ -26,12 +27,12 @@ K2 = 25.0
 K3 = 1700.0
 
 
-def wrap_angle(a):
+def wrap_angle(a: Expr) -> Expr:
     """Angle wrapped to (-pi, pi] (smooth away from the cut)."""
     return ca.atan2(ca.sin(a), ca.cos(a))
 
 
-def cost_integrand(zenith, heading, psi_flow, roll):
+def cost_integrand(zenith: Expr, heading: Expr, psi_flow: Expr, roll: Expr) -> tuple[Expr, Expr]:
     """The integrand of Eq. 42, and its three terms (for reporting)."""
     t1 = K1 * zenith**2
     t2 = K2 * wrap_angle(heading - psi_flow) ** 2

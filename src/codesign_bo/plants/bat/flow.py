@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import casadi as ca
 
+from ._types import Expr
 from .parameters import value
 
-__all__ = ["flow_velocity", "flow_acceleration", "flow_heading"]
+__all__ = ["flow_velocity", "flow_heading"]
 
 
-def flow_velocity(t, k_long=1.0, k_lat=1.0):
+def flow_velocity(t: Expr, k_long: Expr = 1.0, k_lat: Expr = 1.0) -> Expr:
     """Ground-frame water velocity [v_x, v_y, v_z] (Eq. 43 to 45).
 
     ``k_long`` scales the streamwise and vertical perturbations, ``k_lat`` the lateral one (1 is
@@ -23,15 +24,6 @@ def flow_velocity(t, k_long=1.0, k_lat=1.0):
     )
 
 
-def flow_acceleration(t, k_long=1.0, k_lat=1.0):
-    """Time derivative of :func:`flow_velocity` (drives the Froude-Krylov force)."""
-    w = value("omega_dist")
-    c = w * ca.cos(w * t)
-    return ca.vertcat(
-        k_long * value("v_x0") * c, k_lat * value("v_y0") * c, k_long * value("v_z0") * c
-    )
-
-
-def flow_heading(v):
+def flow_heading(v: Expr) -> Expr:
     """psi_flow = atan2(v_y, v_x), the flow direction used in the cost (Eq. 42)."""
     return ca.atan2(v[1], v[0])

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from ._types import Expr
 from .parameters import value
 
 __all__ = [
@@ -29,36 +30,36 @@ __all__ = [
 ]
 
 
-def rot_x(a):
+def rot_x(a: Expr) -> Expr:
     c, s = ca.cos(a), ca.sin(a)
     return ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, c, -s), ca.horzcat(0, s, c))
 
 
-def rot_y(a):
+def rot_y(a: Expr) -> Expr:
     c, s = ca.cos(a), ca.sin(a)
     return ca.vertcat(ca.horzcat(c, 0, s), ca.horzcat(0, 1, 0), ca.horzcat(-s, 0, c))
 
 
-def rot_z(a):
+def rot_z(a: Expr) -> Expr:
     c, s = ca.cos(a), ca.sin(a)
     return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
 
 
-def tether_direction(phi_z, theta_a):
+def tether_direction(phi_z: Expr, theta_a: Expr) -> Expr:
     """Unit vector from the anchor to the bridle joint (zenith Phi, azimuth Theta)."""
     return ca.vertcat(
         ca.sin(phi_z) * ca.cos(theta_a), ca.sin(phi_z) * ca.sin(theta_a), ca.cos(phi_z)
     )
 
 
-def body_rotation(q):
+def body_rotation(q: Expr) -> Expr:
     """Rotation matrix body -> ground for generalized coordinates ``q`` (Eq. 31)."""
     phi_z, theta_a, psi_t, _lt, th_i, ph_i = (q[i] for i in range(6))
     half_turn = ca.DM([[-1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, 1.0]])
     return rot_z(theta_a) @ rot_y(phi_z) @ rot_z(psi_t) @ half_turn @ rot_y(-th_i) @ rot_x(ph_i)
 
 
-def induced_angles(l1, l2, l3):
+def induced_angles(l1: Expr, l2: Expr, l3: Expr) -> tuple[Expr, Expr]:
     """Induced pitch and roll from the tether lengths, paper Eq. 26 and Eq. 25.
 
     ``l1`` is the center (front) tether, ``l2`` starboard, ``l3`` port (the order of the mixing
@@ -69,7 +70,7 @@ def induced_angles(l1, l2, l3):
     return th_i, ph_i
 
 
-def average_tether_length(l1, l2, l3):
+def average_tether_length(l1: Expr, l2: Expr, l3: Expr) -> Expr:
     """L_t: the mean of the front length and the mean rear length.
 
     The paper calls L_t the average tether length without a formula; this choice makes the
@@ -78,21 +79,21 @@ def average_tether_length(l1, l2, l3):
     return 0.5 * (l1 + 0.5 * (l2 + l3))
 
 
-def prescribed_coordinates(lengths):
+def prescribed_coordinates(lengths: Expr) -> Expr:
     """[L_t, theta', phi'] as functions of the three tether lengths (rheonomic coordinates)."""
     l1, l2, l3 = lengths[0], lengths[1], lengths[2]
     th_i, ph_i = induced_angles(l1, l2, l3)
     return ca.vertcat(average_tether_length(l1, l2, l3), th_i, ph_i)
 
 
-def point_position(q, r_body):
+def point_position(q: Expr, r_body: Expr) -> Expr:
     """Ground position of a body point ``r_body`` (body frame, relative to the CB)."""
     joint = ca.DM(value("joint"))
     r = r_body if isinstance(r_body, ca.SX | ca.MX) else ca.DM(r_body)
     return q[3] * tether_direction(q[0], q[1]) + body_rotation(q) @ (r - joint)
 
 
-def attitude(rot):
+def attitude(rot: Expr) -> tuple[Expr, Expr, Expr]:
     """Body pitch (nose up), roll (port up) and heading (0 = nose upstream) from a rotation.
 
     Heading is the direction of the body's tail axis (-x_body) in the horizontal plane,
