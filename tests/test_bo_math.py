@@ -39,8 +39,13 @@ def test_ei_closed_form_matches_monte_carlo(mu, sigma, best):
     rng = np.random.default_rng(1)
     samples = rng.normal(mu, sigma, size=400_000)
     improvement = np.maximum(samples - best, 0.0)
-    mc, se = improvement.mean(), improvement.std() / math.sqrt(len(samples))
+    mc = improvement.mean()
     exact = float(expected_improvement(np.array([mu]), np.array([sigma]), best)[0])
+    # the MC error scale from the exact second moment E[I^2] (the sample's own spread is zero
+    # far in the tail, where no sample improves)
+    z = (mu - best) / sigma
+    second = ((mu - best) ** 2 + sigma**2) * norm.cdf(z) + (mu - best) * sigma * norm.pdf(z)
+    se = math.sqrt(max(second - exact**2, 0.0) / len(samples))
     assert abs(exact - mc) <= 5 * se + 1e-12
 
 

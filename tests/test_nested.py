@@ -191,3 +191,11 @@ def test_resume_after_kill_matches_an_uninterrupted_run(tmp_path, kill_after):
         (e.design, e.cost) for e in evs
     ]
     json.dumps([e.design for e in evs])
+
+
+def test_resume_with_other_plant_parameters_is_refused(tmp_path):
+    store = tmp_path / "p.sqlite"
+    fast = ConvergenceRule(epsilon=1e-3, relative=True, max_iterations=1)
+    small_codesign(store=store, convergence=fast).run()
+    with pytest.raises(InvalidInputError, match="plant_settings"):
+        small_codesign(FirstOrderToyPlant(tau=3.0), store=store, convergence=fast).run(resume=True)

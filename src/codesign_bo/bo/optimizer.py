@@ -21,6 +21,7 @@ True
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -33,7 +34,14 @@ from botorch.optim import optimize_acqf
 from ..errors import InvalidInputError, StateError
 from ..space import Space
 from .acquisition import log_expected_improvement
-from .penalization import LocalPenalization, estimate_lipschitz, estimate_max, sobol, sobol_engine
+from .penalization import (
+    LocalPenalization,
+    estimate_lipschitz,
+    estimate_max,
+    sobol,
+    sobol_draw,
+    sobol_engine,
+)
 from .stopping import ConvergenceRule, StopStatus
 from .surrogate import Kernel, fit_gp, gp_hyperparameters, log_marginal_likelihood
 
@@ -43,6 +51,8 @@ __all__ = ["BatchBayesianOptimizer", "BatchRecord", "Evaluation"]
 MATCH_TOL = 1e-9
 
 STATUSES = ("pending", "complete", "failed")
+FAILURE_POLICIES = ("exclude", "worst")
+_ASK_LOCK = threading.RLock()
 
 #: Grid resolution of the acquisition search in one-dimensional spaces.
 GRID_1D = 4096
@@ -122,6 +132,12 @@ class BatchBayesianOptimizer:
     min_distance:
         Unit-cube distance under which a suggestion counts as a duplicate of an observed,
         failed or pending design; duplicates are never suggested.
+    failures:
+        What a failed evaluation (:meth:`tell_failed`) teaches the GP: ``"exclude"`` (default)
+        leaves it out, so only the duplicate guard keeps the optimizer away from it;
+        ``"worst"`` adds it with the worst cost observed so far (re-imputed at every fit), so
+        expected improvement steers away from regions that fail, a common choice for
+        crash constraints (unstable designs, slack tethers).
     torch_threads:
         Intra-op threads torch may use while a batch is chosen.  The GP systems here are tiny,
         so threads only add synchronization; on a loaded 2-core machine one thread made the
@@ -141,6 +157,7 @@ class BatchBayesianOptimizer:
         num_restarts: int = 6,
         raw_samples: int = 256,
         min_distance: float = 1e-6,
+        failures: str = "exclude",
         torch_threads: int = 1,
     ) -> None:
         if not isinstance(space, Space):
@@ -157,6 +174,10 @@ class BatchBayesianOptimizer:
             raise InvalidInputError("seed", f"must be a non-negative integer, got {seed!r}")
         if kernel not in ("se", "matern52"):
             raise InvalidInputError("kernel", f"must be 'se' or 'matern52', got {kernel!r}")
+        if failures not in FAILURE_POLICIES:
+            raise InvalidInputError(
+                "failures", f"must be one of {FAILURE_POLICIES}, got {failures!r}"
+            )
         if not (min_distance >= 0 and math.isfinite(min_distance)):
             raise InvalidInputError(
                 "min_distance", f"must be a non-negative number, got {min_distance!r}"
@@ -171,6 +192,7 @@ class BatchBayesianOptimizer:
         self.num_restarts = int(num_restarts)
         self.raw_samples = int(raw_samples)
         self.min_distance = float(min_distance)
+        self.failures = failures
         self.torch_threads = int(torch_threads)
         self._evals: list[Evaluation] = []
         self._batches: list[BatchRecord] = []
@@ -230,9 +252,32 @@ class BatchBayesianOptimizer:
         return out
 
     def status(self) -> StopStatus:
-        """Apply the convergence rule (Eq. 24) and the budgets to the finished iterations."""
+        """Apply the convergence rule (Eq. 24) and the budgets to the finished iterations.
+
+        Eq. 24 compares R(p_i) over the last n + 1 iterations that measured something: an
+        iteration whose evaluations all failed carries no value of R, so it is neither
+        evidence of convergence nor a break in it (the iteration budget still counts it).
+        """
         n_eval = sum(e.status != "pending" for e in self._evals)
-        return self.convergence.check(self.best_per_iteration(), n_evaluations=n_eval)
+        seq: list[float] = []
+        best = math.inf
+        finished = 0
+        for it in range(self.iteration):
+            evs = [e for e in self._evals if e.iteration == it]
+            if any(e.status == "pending" for e in evs):
+                break
+            finished += 1
+            done = [float(e.cost) for e in evs if e.status == "complete"]  # type: ignore[arg-type]
+            if done:
+                best = min(best, *done)
+                seq.append(best)
+        status = self.convergence.check(seq, n_evaluations=n_eval)
+        if not status.stop and self.convergence.max_iterations is not None:
+            if finished >= self.convergence.max_iterations:
+                return StopStatus(
+                    True, False, f"iteration budget of {self.convergence.max_iterations} reached"
+                )
+        return status
 
     # ------------------------------------------------------------------ ask
     def ask(
@@ -249,12 +294,16 @@ class BatchBayesianOptimizer:
         if n is not None and (isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1):
             raise InvalidInputError("n", f"must be None or an integer >= 1, got {n!r}")
         extra = [self.space.validate(p, field="pending") for p in (pending or [])]
-        threads = torch.get_num_threads()
-        torch.set_num_threads(self.torch_threads)
-        try:
-            return self._ask(n, extra)
-        finally:
-            torch.set_num_threads(threads)
+        # torch's random state and thread setting are process-wide: optimizers asked from
+        # several threads (one study per thread) take turns, so each batch depends only on
+        # its own optimizer's history.
+        with _ASK_LOCK:
+            threads = torch.get_num_threads()
+            torch.set_num_threads(self.torch_threads)
+            try:
+                return self._ask(n, extra)
+            finally:
+                torch.set_num_threads(threads)
 
     def _ask(self, n: int | None, extra: list[dict[str, float]]) -> list[dict[str, float]]:
         t0 = time.perf_counter()
@@ -304,7 +353,7 @@ class BatchBayesianOptimizer:
         taken = self._taken(extra)
         out: list[torch.Tensor] = []
         while len(out) < n:
-            x = torch.from_numpy(engine.random(1))[0]
+            x = torch.from_numpy(sobol_draw(engine, 1))[0]
             if self._is_new(x, taken):
                 out.append(x)
                 taken = torch.cat([taken, x[None]])
@@ -349,8 +398,14 @@ class BatchBayesianOptimizer:
         return model, info
 
     def _penalized_batch(self, n, complete, extra, seed, iteration):
-        X = self._unit([e.design for e in complete])
-        R = -torch.tensor([e.cost for e in complete], dtype=torch.float64)  # Eq. 4
+        costs = [float(e.cost) for e in complete]  # type: ignore[arg-type]
+        designs = [e.design for e in complete]
+        if self.failures == "worst":
+            failed = [e.design for e in self._evals if e.status == "failed"]
+            designs += failed
+            costs += [max(costs)] * len(failed)
+        X = self._unit(designs)
+        R = -torch.tensor(costs, dtype=torch.float64)  # Eq. 4
         d = self.space.dim
         with torch.random.fork_rng():
             torch.manual_seed(seed)
@@ -425,7 +480,7 @@ class BatchBayesianOptimizer:
         """Fallback when the optimizer lands on a taken design: best Sobol point that is new."""
         engine = sobol_engine(self.space.dim, seed)
         while True:
-            cand = torch.from_numpy(engine.random(max(1024, 64 * self.space.dim)))
+            cand = torch.from_numpy(sobol_draw(engine, max(1024, 64 * self.space.dim)))
             dist = (
                 torch.cdist(cand, taken).min(dim=-1).values
                 if taken.numel()
@@ -572,6 +627,7 @@ class BatchBayesianOptimizer:
                 "num_restarts": self.num_restarts,
                 "raw_samples": self.raw_samples,
                 "min_distance": self.min_distance,
+                "failures": self.failures,
                 "torch_threads": self.torch_threads,
                 "convergence": asdict(self.convergence),
             },

@@ -22,6 +22,7 @@ All distances, gradients, means and deviations are in the unit cube and in the u
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,9 +56,20 @@ def sobol_engine(d: int, seed: int) -> qmc.Sobol:
     return qmc.Sobol(d=d, scramble=True, seed=int(seed) % 2**32)
 
 
+def sobol_draw(engine: qmc.Sobol, n: int) -> np.ndarray:
+    """The next ``n`` points of ``engine``.
+
+    SciPy warns when ``n`` is not a power of two (the sequence's balance needs whole blocks);
+    the designs here are taken one by one or in odd numbers on purpose, so that is silenced.
+    """
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*balance properties of Sobol")
+        return engine.random(n)
+
+
 def sobol(d: int, n: int, seed: int) -> Tensor:
     """``n`` scrambled Sobol points in ``[0, 1]^d`` as a float64 tensor."""
-    return torch.from_numpy(sobol_engine(d, seed).random(n))
+    return torch.from_numpy(sobol_draw(sobol_engine(d, seed), n))
 
 
 def local_penalizer(

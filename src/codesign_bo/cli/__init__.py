@@ -41,6 +41,7 @@ def _root(
 # Command modules register themselves on `app` when imported.
 from . import cost as _cost  # noqa: E402,F401
 from . import demo as _demo  # noqa: E402,F401
+from . import reproduce as _reproduce  # noqa: E402,F401
 from . import simulate as _simulate  # noqa: E402,F401
 
 

@@ -16,13 +16,14 @@ exception in the plant) is recorded with its reason and, by default, excluded fr
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
 import traceback
 from collections.abc import Callable, Mapping
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,24 @@ from .windows import WindowSchedule
 __all__ = ["CoDesignResult", "NestedCoDesign", "evaluate_design"]
 
 
+def plant_settings(plant: Any) -> Any:
+    """What identifies a plant's parameters in a run's config (a resumed run must match).
+
+    A plant's own ``config()`` (JSON-able) if it has one; a dataclass's fields; otherwise
+    its ``repr`` when that shows values rather than a memory address; else None (only the
+    class is then checked on resume).
+    """
+    if callable(getattr(plant, "config", None)):
+        return plant.config()
+    if is_dataclass(plant) and not isinstance(plant, type):
+        try:
+            return json.loads(json.dumps(asdict(plant)))
+        except (TypeError, ValueError):
+            pass
+    text = repr(plant)
+    return None if " at 0x" in text else text
+
+
 def _seed_for(seed: int, iteration: int, index: int) -> int:
     return int(
         np.random.SeedSequence([int(seed), 1, int(iteration), int(index)]).generate_state(1)[0]
@@ -59,7 +78,7 @@ def evaluate_design(
     t0 = time.perf_counter()
     try:
         session = plant.start(dict(plant_design))
-        res = tuner.run(session)
+        res = tuner.run(session, restart=lambda: plant.start(dict(plant_design)))
         out = res.to_dict()
     except Exception as exc:  # a plant's bug or a bad design must not crash the run
         out = {
@@ -131,9 +150,16 @@ class NestedCoDesign:
         The run's name in the store (unique); ``resume=True`` continues it.
     convergence, inner_convergence:
         Eq. 24 and budgets for the outer and inner loops.
-    failure_cost:
-        None (default): failed evaluations are excluded from the GP and reported.  A number:
-        they are told to the outer optimizer with that cost.
+    failures, failure_cost:
+        How a failed evaluation (no window of its inner loop ran: unstable design, slack
+        tether, non-finite state, the plant raised) is handled; it is always recorded with its
+        reason and reported.  ``failures="exclude"`` (default) leaves it out of the GP;
+        ``"worst"`` gives it the worst cost observed so far at every fit (EI then avoids
+        regions that fail).  A number ``failure_cost`` tells it with that fixed cost instead.
+    max_restarts:
+        Fresh sessions the inner loop may start for the same design after a crash (a lab
+        operator relaunching the model); 0 (default) ends the inner loop at the first crash.
+        Either way the best setting that ran is the design's result.
     """
 
     def __init__(
@@ -155,6 +181,8 @@ class NestedCoDesign:
         inner_convergence: ConvergenceRule | None = None,
         max_windows: int | None = None,
         failure_cost: float | None = None,
+        failures: str = "exclude",
+        max_restarts: int = 0,
         keep_series_every: int = 0,
     ) -> None:
         self.plant = plant
@@ -200,20 +228,25 @@ class NestedCoDesign:
                 "failure_cost", f"must be None or a finite number, got {failure_cost!r}"
             )
         self.failure_cost = failure_cost
+        self.failures = failures
+        self.max_restarts = max_restarts
         self.keep_series_every = keep_series_every
         # validates batch_size, seed, n_initial now rather than mid-run
         self._new_optimizer()
         self._tuner(0, 0)
 
     # ---------------------------------------------------------------- pieces
+    def _optimizer_settings(self) -> dict[str, Any]:
+        return {
+            "batch_size": self.batch_size,
+            "seed": self.seed,
+            "n_initial": self.n_initial,
+            "convergence": self.convergence,
+            "failures": self.failures,
+        }
+
     def _new_optimizer(self) -> BatchBayesianOptimizer:
-        return BatchBayesianOptimizer(
-            self.plant_space,
-            batch_size=self.batch_size,
-            seed=self.seed,
-            n_initial=self.n_initial,
-            convergence=self.convergence,
-        )
+        return BatchBayesianOptimizer(self.plant_space, **self._optimizer_settings())
 
     def _tuner(self, iteration: int, index: int) -> OnlineTuner:
         return OnlineTuner(
@@ -223,12 +256,14 @@ class NestedCoDesign:
             seed=_seed_for(self.seed, iteration, index),
             max_windows=self.max_windows,
             keep_series_every=self.keep_series_every,
+            max_restarts=self.max_restarts,
         )
 
     def config(self) -> dict[str, Any]:
         """What identifies this run; a resumed run must have the same."""
         return {
             "plant": f"{type(self.plant).__module__}.{type(self.plant).__qualname__}",
+            "plant_settings": plant_settings(self.plant),
             "plant_space": self.plant_space.to_json(),
             "control_space": self.control_space.to_json(),
             "batch_size": self.batch_size,
@@ -239,6 +274,8 @@ class NestedCoDesign:
             "inner_convergence": asdict(self.inner_convergence),
             "max_windows": self.max_windows,
             "failure_cost": self.failure_cost,
+            "failures": self.failures,
+            "max_restarts": self.max_restarts,
         }
 
     def _open_store(self) -> tuple[Store, bool]:
@@ -309,13 +346,7 @@ class NestedCoDesign:
                 store.requeue_running(run_id)
                 history, batches = self._history_from_store(store, run_id)
                 opt = BatchBayesianOptimizer.from_history(
-                    self.plant_space,
-                    history,
-                    batches=batches,
-                    batch_size=self.batch_size,
-                    seed=self.seed,
-                    n_initial=self.n_initial,
-                    convergence=self.convergence,
+                    self.plant_space, history, batches=batches, **self._optimizer_settings()
                 )
             while True:
                 todo = store.evaluations(run_id, state="pending")

@@ -46,8 +46,10 @@ class WindowTrace:
 class InnerResult:
     """``p_c*(p_p)`` (``best_control``), the cost J there (``best_cost``) and the window trace.
 
-    ``success`` is False when the session failed (the plant's message is in ``message``);
-    ``best_*`` then describe the best window before the failure, if any.
+    ``success`` is True when at least one window succeeded: ``best_*`` is then the best
+    setting that ran.  A crash (failed window) is reported in ``message``, ``stop_reason``
+    and the trace even when earlier or later windows succeeded; ``restarts`` counts the fresh
+    sessions started after crashes.  ``success`` is False when no window succeeded.
     """
 
     success: bool
@@ -59,6 +61,7 @@ class InnerResult:
     windows: list[WindowTrace]
     wall_time_s: float = 0.0
     series: dict[str, list[float]] = field(default_factory=dict)
+    restarts: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
@@ -104,6 +107,8 @@ class OnlineTuner:
         max_windows: int | None = None,
         noise_free: bool = False,
         keep_series_every: int = 0,
+        max_restarts: int = 0,
+        failures: str = "worst",
     ) -> None:
         if not isinstance(control_space, Space):
             raise InvalidInputError(
@@ -129,13 +134,32 @@ class OnlineTuner:
         self.max_windows = n
         self.noise_free = noise_free
         self.keep_series_every = int(keep_series_every)
+        if isinstance(max_restarts, bool) or not isinstance(max_restarts, int) or max_restarts < 0:
+            raise InvalidInputError(
+                "max_restarts", f"must be a non-negative integer, got {max_restarts!r}"
+            )
+        self.max_restarts = max_restarts
+        if failures not in ("exclude", "worst"):
+            raise InvalidInputError("failures", f"must be 'exclude' or 'worst', got {failures!r}")
+        self.failures = failures
 
     def run(
         self,
         session: Session,
         on_window: Callable[[WindowTrace], None] | None = None,
+        restart: Callable[[], Session] | None = None,
     ) -> InnerResult:
-        """Tune the control setting over the windows of ``session`` (closed at the end)."""
+        """Tune the control setting over the windows of ``session`` (closed at the end).
+
+        When a window fails (the plant crashed: slack tether, divergence ...) the setting is
+        told to the tuner as failed; with ``restart`` (a callable that starts a fresh session
+        for the same plant design, as an operator relaunches the model) and restarts left
+        (``max_restarts``), tuning goes on in the new session, otherwise it stops there.
+        With ``failures="worst"`` (default) a failed setting enters the GP at the worst cost
+        seen, so the tuner moves away from settings that crash the plant.  The result is a
+        success when at least one window succeeded: ``best_control`` is then the best setting
+        that flew, and ``restarts`` and the failed windows are in the trace.
+        """
         t_wall = time.perf_counter()
         opt = BatchBayesianOptimizer(
             self.control_space,
@@ -144,11 +168,13 @@ class OnlineTuner:
             n_initial=self.n_initial,
             noise_free=self.noise_free,
             convergence=self.convergence,
+            failures=self.failures,
         )
         traces: list[WindowTrace] = []
         parts: list[tuple[float, WindowResult]] = []
         queue: list[dict[str, float]] = []
-        ok, message, converged, reason = True, "", False, ""
+        message, converged, reason = "", False, ""
+        restarts = 0
         try:
             for k in range(self.max_windows):
                 if not queue:
@@ -160,16 +186,30 @@ class OnlineTuner:
                     parts.append((t_start, res))
                 cost = float(res.cost)
                 if not res.success or not np.isfinite(cost):
-                    ok = False
                     message = res.message or f"window {k} returned a non-finite cost {cost!r}"
                     opt.tell_failed([control], message)
                     traces.append(
-                        WindowTrace(k, control, cost, False, message, t_start, info=dict(res.info))
+                        WindowTrace(
+                            k,
+                            control,
+                            cost,
+                            False,
+                            message,
+                            t_start,
+                            opt.best[1] if opt.n_complete else float("nan"),
+                            dict(res.info),
+                        )
                     )
                     if on_window:
                         on_window(traces[-1])
-                    reason = "session failed"
-                    break
+                    if restart is None or restarts >= self.max_restarts:
+                        reason = "session failed"
+                        break
+                    session.close()
+                    session = restart()
+                    restarts += 1
+                    queue = []
+                    continue
                 opt.tell([control], [cost])
                 traces.append(
                     WindowTrace(
@@ -189,7 +229,7 @@ class OnlineTuner:
             session.close()
         best_control, best_cost = opt.best if opt.n_complete else (None, None)
         return InnerResult(
-            success=ok,
+            success=opt.n_complete > 0,
             message=message,
             best_control=best_control,
             best_cost=best_cost,
@@ -198,6 +238,7 @@ class OnlineTuner:
             windows=traces,
             wall_time_s=time.perf_counter() - t_wall,
             series=_concat_series(parts, self.keep_series_every) if self.keep_series_every else {},
+            restarts=restarts,
         )
 
 
@@ -210,4 +251,6 @@ def tuner_settings(tuner: OnlineTuner) -> Mapping[str, Any]:
         "n_initial": tuner.n_initial,
         "max_windows": tuner.max_windows,
         "noise_free": tuner.noise_free,
+        "max_restarts": tuner.max_restarts,
+        "failures": tuner.failures,
     }

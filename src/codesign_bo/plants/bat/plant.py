@@ -28,6 +28,7 @@ from .integrator import SAMPLE_DT
 from .simulator import (
     CONTROL_SPACE,
     PLANT_SPACE,
+    _Chunk,
     advance,
     check_failure,
     parameter_vector,
@@ -37,6 +38,7 @@ from .simulator import (
 __all__ = ["BATPlant", "BATSession"]
 
 _SERIES = ("pitch", "roll", "heading_error", "zenith")
+_STAIR_S = 0.5  # s, stair length of the set-point slew
 
 
 def _blocks(seconds: float, name: str) -> int:
@@ -52,8 +54,19 @@ def _blocks(seconds: float, name: str) -> int:
 class BATSession:
     """One running BAT simulation for a fixed plant design (implements ``Session``)."""
 
-    def __init__(self, design: dict[str, float], x0: np.ndarray, trimmed: bool, flow: bool):
+    def __init__(
+        self,
+        design: dict[str, float],
+        x0: np.ndarray,
+        trimmed: bool,
+        flow: bool,
+        theta_start: float | None = None,
+        setpoint_rate: float | None = None,
+    ):
         self.design = design
+        self._theta = theta_start
+        self.setpoint_rate = setpoint_rate
+        self._theta_trace = np.zeros(0)
         self.trimmed = trimmed
         self._flow = 1.0 if flow else 0.0
         self._x = np.asarray(x0, dtype=float).copy()
@@ -89,10 +102,9 @@ class BATSession:
             return WindowResult(
                 success=False, cost=float("nan"), message=f"session already failed: {self._failed}"
             )
-        p = parameter_vector(self.design, theta, k_long=self._flow, k_lat=self._flow)
         n = n_settle + n_perf
         j0 = float(self._x[NX - 1])
-        chunk = advance(self._x, self._t, p, n)
+        chunk = self._advance_ramped(theta, n)
         fail_idx, msg = check_failure(chunk.t, chunk.y, chunk.x, chunk.tmin)
         keep = n if fail_idx is None else fail_idx + 1
         y = chunk.y[:, :keep]
@@ -102,7 +114,7 @@ class BATSession:
         series["heading_error"] = np.degrees(
             y[OUTPUT_NAMES.index("heading")] - y[OUTPUT_NAMES.index("psi_flow")]
         )
-        series["theta_sp"] = np.full(keep, theta)
+        series["theta_sp"] = self._theta_trace[:keep].copy()
         series["min_tension"] = chunk.tmin[:keep].copy()
         min_tension = float(np.nanmin(chunk.tmin[:keep]))
         info = {
@@ -130,6 +142,52 @@ class BATSession:
         self._t += n * SAMPLE_DT
         return WindowResult(True, cost, "ok", chunk.t.copy(), series, info)
 
+    def _advance_ramped(self, theta: float, n: int) -> _Chunk:
+        """Integrate ``n`` samples, moving the set-point from the last one to ``theta``.
+
+        The flight computer slews theta_sp at ``setpoint_rate`` deg/s in stairs of
+        ``_STAIR_S`` s (a step of several degrees would jerk the rear tethers slack), then
+        holds it; with ``setpoint_rate=None`` the new set-point applies at once.
+        """
+        start = self._theta if self._theta is not None else theta
+        steps: list[tuple[float, int]] = []  # (theta, samples)
+        if self.setpoint_rate is not None and abs(theta - start) > 1e-12:
+            per_stair = self.setpoint_rate * _STAIR_S
+            n_stairs = math.ceil(abs(theta - start) / per_stair)
+            stair_n = max(1, int(round(_STAIR_S / SAMPLE_DT)))
+            for i in range(1, n_stairs + 1):
+                frac = min(1.0, i / n_stairs)
+                steps.append((start + frac * (theta - start), stair_n))
+        used = 0
+        segments: list[tuple[float, int]] = []
+        for th, k in steps:
+            k = min(k, n - used)
+            if k <= 0:
+                break
+            segments.append((th, k))
+            used += k
+        if used < n:
+            segments.append((theta, n - used))
+        chunks = []
+        x, t = self._x, self._t
+        for th, k in segments:
+            p = parameter_vector(self.design, th, k_long=self._flow, k_lat=self._flow)
+            c = advance(x, t, p, k)
+            chunks.append((th, c))
+            x, t = c.x[:, -1], t + k * SAMPLE_DT
+        self._theta = segments[-1][0]
+        self._theta_trace = np.concatenate([np.full(c.t.size, th) for th, c in chunks])
+        if len(chunks) == 1:
+            return chunks[0][1]
+        cs = [c for _, c in chunks]
+        return _Chunk(
+            np.concatenate([c.t for c in cs]),
+            np.hstack([c.x for c in cs]),
+            np.hstack([c.y for c in cs]),
+            np.concatenate([c.tmin for c in cs]),
+            cs[0].x0,
+        )
+
     def close(self) -> None:
         """End the session (no resources to release; further windows are refused)."""
         self._closed = True
@@ -139,24 +197,47 @@ class BATPlant:
     """The lab-scale BAT simulator as a co-design plant (implements ``Plant``).
 
     ``theta_sp_start`` (deg) is the trim pitch set-point the flight starts trimmed at;
-    ``flow=False`` switches the vortex-shedding perturbation off (mean flow only).
+    ``flow=False`` switches the vortex-shedding perturbation off (mean flow only);
+    ``setpoint_rate`` (deg/s) is how fast the flight computer slews theta_sp to a new window's
+    value (``None``: a step).  The slew happens inside the settling period, so it does not
+    enter the window's cost when the settle is long enough (20 s covers the whole range at
+    the default 2 deg/s).
     """
 
     plant_space: Space = PLANT_SPACE
     control_space: Space = CONTROL_SPACE
 
-    def __init__(self, theta_sp_start: float = 10.0, flow: bool = True) -> None:
+    def __init__(
+        self, theta_sp_start: float = 10.0, flow: bool = True, setpoint_rate: float | None = 2.0
+    ) -> None:
         self.theta_sp_start = CONTROL_SPACE.validate(
             {"theta_sp": theta_sp_start}, field="theta_sp_start"
         )["theta_sp"]
         self.flow = bool(flow)
+        if setpoint_rate is not None:
+            try:
+                setpoint_rate = float(setpoint_rate)
+            except (TypeError, ValueError):
+                raise InvalidInputError(
+                    "setpoint_rate", f"must be a number of deg/s or None, got {setpoint_rate!r}"
+                ) from None
+            if not math.isfinite(setpoint_rate) or setpoint_rate <= 0:
+                raise InvalidInputError(
+                    "setpoint_rate", f"must be positive and finite, got {setpoint_rate!r}"
+                )
+        self.setpoint_rate = setpoint_rate
 
     def __repr__(self) -> str:
-        return f"BATPlant(theta_sp_start={self.theta_sp_start!r}, flow={self.flow!r})"
+        return (
+            f"BATPlant(theta_sp_start={self.theta_sp_start!r}, flow={self.flow!r}, "
+            f"setpoint_rate={self.setpoint_rate!r})"
+        )
 
     def start(self, plant_design: Mapping[str, float]) -> BATSession:
         """Begin one flight for ``plant_design``, trimmed at ``theta_sp_start`` in the mean flow."""
         design = PLANT_SPACE.validate(plant_design, field="plant_design")
         p = parameter_vector(design, self.theta_sp_start)
         x0, ok = trim_state(p)
-        return BATSession(design, x0, ok, self.flow)
+        return BATSession(
+            design, x0, ok, self.flow, self.theta_sp_start, setpoint_rate=self.setpoint_rate
+        )

@@ -1,0 +1,116 @@
+"""``codesign-bo reproduce``: the paper's case study end to end, for several batch sizes."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+
+import typer
+
+from . import app
+from ._common import user_errors
+
+
+def _parse_sizes(text: str) -> list[int]:
+    from ..errors import InvalidInputError
+
+    try:
+        sizes = [int(s) for s in text.replace(" ", "").split(",") if s]
+    except ValueError:
+        raise InvalidInputError(
+            "--batch-sizes", f"must be comma-separated positive integers, got {text!r}"
+        ) from None
+    if not sizes or any(s < 1 for s in sizes):
+        raise InvalidInputError(
+            "--batch-sizes", f"must be comma-separated positive integers, got {text!r}"
+        )
+    return sizes
+
+
+@app.command()
+def reproduce(
+    batch_sizes: str = typer.Option("1,3,4", help="Batch sizes to run, comma-separated."),
+    seed: int = typer.Option(0, min=0, help="Seed fixing every random choice."),
+    out: Path = typer.Option(
+        Path("reproduction"), help="Output directory (store, figures, report)."
+    ),
+    workers: int = typer.Option(None, min=1, help="Worker processes (default: one per core)."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the runs stored in --out."),
+    quick: bool = typer.Option(False, "--quick", help="Reduced budget (tests, smoke runs)."),
+    executor: str = typer.Option("process", help="process, serial or dask."),
+    address: str = typer.Option(None, help="Dask scheduler address (with --executor dask)."),
+    ground_truth: Path = typer.Option(None, help="Ground-truth JSON (default: the cached one)."),
+) -> None:
+    """Run the BAT co-design for each batch size; write Figs. 6-10, Table 5, summary.json, report.html."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from ..reproduce import StudySettings
+    from ..reproduce import reproduce as run
+
+    console = Console(stderr=True)
+    with user_errors():
+        sizes = _parse_sizes(batch_sizes)
+        if executor == "serial" and workers not in (None, 1):
+            from ..errors import InvalidInputError
+
+            raise InvalidInputError("--workers", "the serial executor has one worker")
+        settings = StudySettings.quick(seed) if quick else StudySettings(seed=seed)
+        with Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            TextColumn("iteration {task.completed}/{task.total}"),
+            TextColumn("{task.fields[flight]}"),
+            TextColumn("windows {task.fields[windows]}"),
+            TextColumn("best J {task.fields[best]}"),
+            TimeElapsedColumn(),
+            console=console,
+        ) as progress:
+            tasks = {
+                b: progress.add_task(
+                    f"batch size {b}",
+                    total=settings.max_iterations,
+                    flight="",
+                    windows=0,
+                    best="-",
+                )
+                for b in sizes
+            }
+
+            def on_progress(st) -> None:  # noqa: ANN001 - StudyProgress
+                with st.lock:
+                    flight = "done" if st.done else f"{st.in_flight} designs in flight"
+                    progress.update(
+                        tasks[st.batch_size],
+                        completed=min(st.iteration, settings.max_iterations),
+                        flight=f"{flight}, {st.failures} failed",
+                        windows=st.windows,
+                        best="-" if st.best is None else f"{st.best:.4g}",
+                    )
+
+            summary = run(
+                out,
+                batch_sizes=sizes,
+                settings=settings,
+                workers=workers,
+                executor=executor,
+                address=address,
+                resume=resume,
+                ground_truth=ground_truth,
+                progress=on_progress,
+                command="codesign-bo " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+            )
+    for key, s in summary.items():
+        d = s["best_design"] or {}
+        regret = "-" if s["regret"] is None else f"{s['regret']:.4g}"
+        best = "-" if s["best_cost"] is None else f"{s['best_cost']:.5g}"
+        design = ", ".join(f"{k}={v:.4g}" for k, v in d.items()) or "-"
+        theta = (s["best_control"] or {}).get("theta_sp")
+        console.print(
+            f"batch size {key}: {s['iterations']} iterations, {s['evaluations']} experiments "
+            f"({s['failures']} failed), converged={s['converged']}; best J {best} at {design}"
+            + (f", theta_sp={theta:.2f} deg" if theta is not None else "")
+            + f"; regret {regret}; priced ${s['priced_cost_usd']:,.0f}"
+        )
+    console.print(f"report: {out / 'report.html'}")

@@ -1,0 +1,179 @@
+"""Figures of the reproduction: the paper's Figs. 6 to 10 from our runs.
+
+* Fig. 6: plant parameters, control parameter and integral cost per outer iteration, one line
+  per batch element, one panel set per batch size (:func:`fig6_convergence`).
+* Fig. 7: trim pitch set-point and actual pitch over the inner loop of one design, replayed
+  from the stored window trace (:func:`replay_inner_loop`, :func:`fig7_inner_loop`).
+* Figs. 8 to 10: roll error, heading error and zenith angle before and after optimization,
+  re-simulated independently at the initial and at the final design (:func:`fig8_to_10`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["fig6_convergence", "fig7_inner_loop", "fig8_to_10", "replay_inner_loop"]
+
+_PLANT = (("x_cm_offset", "x_cm - x_cb [cm]", 100.0), ("area_h", "A_H [1e-3 m^2]", 1e3))
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def fig6_convergence(histories: Mapping[int, Sequence[Mapping[str, Any]]], path: Path) -> Path:
+    """Fig. 6: one column per batch size; rows x_cm - x_cb, A_H, theta_sp*, J per iteration.
+
+    ``histories[b]`` are the evaluation rows of :attr:`CoDesignResult.history`.  Each line is
+    one batch element (its index in the batch); failed evaluations are crosses on the plant
+    rows and absent from the others.
+    """
+    plt = _plt()
+    sizes = sorted(histories)
+    fig, axes = plt.subplots(4, len(sizes), figsize=(4.2 * len(sizes), 9), squeeze=False)
+    for col, b in enumerate(sizes):
+        rows = histories[b]
+        n_idx = max((r["index"] for r in rows), default=0) + 1
+        for k in range(n_idx):
+            mine = [r for r in rows if r["index"] == k]
+            it = np.array([r["iteration"] + 1 for r in mine])
+            ok = np.array([r["state"] == "complete" for r in mine], dtype=bool)
+            color = f"C{k}"
+            for row, (name, label, scale) in enumerate(_PLANT):
+                v = np.array([r["design"][name] * scale for r in mine])
+                ax = axes[row][col]
+                ax.plot(it, v, "-", color=color, alpha=0.5, lw=1)
+                ax.plot(it[ok], v[ok], "o", color=color, ms=4, label=f"element {k + 1}")
+                ax.plot(it[~ok], v[~ok], "x", color=color, ms=6)
+                ax.set_ylabel(label)
+            th = np.array(
+                [
+                    (r.get("control_best") or {}).get("theta_sp", np.nan)
+                    if r["state"] == "complete"
+                    else np.nan
+                    for r in mine
+                ],
+                dtype=float,
+            )
+            J = np.array([r["cost"] if r["state"] == "complete" else np.nan for r in mine], float)
+            axes[2][col].plot(it, th, "o-", color=color, ms=4)
+            axes[2][col].set_ylabel("theta_sp* [deg]")
+            axes[3][col].plot(it, J, "o-", color=color, ms=4)
+            axes[3][col].set_ylabel("J at theta_sp*")
+        axes[0][col].set_title(f"batch size {b}")
+        axes[0][col].legend(fontsize=7, loc="best")
+        axes[3][col].set_xlabel("outer iteration")
+        finite = [r["cost"] for r in rows if r["state"] == "complete"]
+        if finite:
+            lo, hi = min(finite), np.percentile(finite, 90)
+            axes[3][col].set_ylim(lo - 0.05 * (hi - lo + 1e-9), hi + 0.3 * (hi - lo + 1e-9))
+    fig.suptitle("Fig. 6: plant parameters, control parameter and cost per iteration (x: failed)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def replay_inner_loop(
+    design: Mapping[str, float],
+    windows: Sequence[Mapping[str, Any]],
+    settle_s: float,
+    perform_s: float,
+    theta_sp_start: float = 10.0,
+) -> dict[str, np.ndarray]:
+    """Fly the recorded window sequence again (same settings, same crashes and relaunches).
+
+    The simulator is deterministic, so this reproduces the inner loop's flight exactly;
+    returns time (s), theta_sp (deg, the set-point as slewed) and pitch (deg).
+    """
+    from ..plants.bat import BATPlant
+
+    plant = BATPlant(theta_sp_start=theta_sp_start)
+    session = plant.start(design)
+    t: list[np.ndarray] = []
+    th: list[np.ndarray] = []
+    pitch: list[np.ndarray] = []
+    t0 = 0.0
+    for w in windows:
+        res = session.run_window(w["control"], settle_s, perform_s)
+        if res.t.size:
+            t.append(t0 + np.asarray(res.t) - res.t[0])
+            th.append(np.asarray(res.series["theta_sp"]))
+            pitch.append(np.asarray(res.series["pitch"]))
+        t0 += settle_s + perform_s
+        if not res.success:
+            session = plant.start(design)
+
+    def cat(xs: list[np.ndarray]) -> np.ndarray:
+        return np.concatenate(xs) if xs else np.zeros(0)
+
+    return {"t": cat(t), "theta_sp": cat(th), "pitch": cat(pitch)}
+
+
+def fig7_inner_loop(trace: Mapping[str, np.ndarray], title: str, path: Path) -> Path:
+    """Fig. 7: the trim pitch set-point and the actual pitch over one inner loop."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 3.6))
+    ax.plot(trace["t"], trace["pitch"], lw=0.6, label="actual pitch")
+    ax.plot(trace["t"], trace["theta_sp"], lw=1.6, label="trim pitch set-point theta_sp")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("angle [deg]")
+    ax.set_title(f"Fig. 7: inner loop, {title}")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def fig8_to_10(
+    before: Any, after: Any, labels: tuple[str, str], out_dir: Path, zoom_s: float = 30.0
+) -> list[Path]:
+    """Figs. 8, 9, 10: roll error, heading error and zenith angle, before vs after.
+
+    ``before``/``after`` are :class:`~codesign_bo.plants.bat.SimulationResult` runs.  Roll and
+    heading errors are zoomed to the last ``zoom_s`` seconds, as in the paper.
+    """
+    plt = _plt()
+    paths = []
+    spec = (
+        ("fig8_roll_error.png", "roll", "roll error phi - phi_sp [deg]", True, "Fig. 8"),
+        (
+            "fig9_heading_error.png",
+            "heading_error",
+            "heading error psi - psi_flow [deg]",
+            True,
+            "Fig. 9",
+        ),
+        ("fig10_zenith.png", "zenith", "zenith angle Phi [deg]", False, "Fig. 10"),
+    )
+    for fname, key, ylabel, zoom, tag in spec:
+        fig, ax = plt.subplots(figsize=(6, 3.4))
+        for res, label, style in ((before, labels[0], "-"), (after, labels[1], "-")):
+            t = np.asarray(res.t)
+            y = np.asarray(res.states[key])
+            if zoom and t.size:
+                m = t >= t[-1] - zoom_s
+                t, y = t[m], y[m]
+            ax.plot(t, y, style, lw=1.0, label=label + ("" if res.success else f" ({res.message})"))
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(ylabel)
+        ax.set_title(
+            f"{tag}: {'(zoomed) ' if zoom else ''}{ylabel.split(' [')[0]}, before and after"
+        )
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        p = out_dir / fname
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    return paths

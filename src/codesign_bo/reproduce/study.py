@@ -1,0 +1,248 @@
+"""The paper's case study, run for several batch sizes at once (``codesign-bo reproduce``).
+
+One :class:`~codesign_bo.nested.codesign.NestedCoDesign` per batch size (Algorithm 1 on the
+lab-scale BAT), all sharing one executor: each study runs in its own thread of this process
+(the outer optimizer's work, small), while every inner loop runs in a worker process.  So even
+the batch-size-1 study keeps a worker busy while the others wait for results, and two workers
+are used whatever the batch size.  Each study is deterministic on its own (its seed fixes every
+choice; scheduling only changes the order of the store's timestamps), so the results are the
+same with 1, 2 or more workers, serial or in parallel.
+
+Everything is written to one SQLite store (``runs.sqlite``, one run per batch size, named
+``batch-N``): a reproduction interrupted at any point continues with ``resume=True``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..bo.stopping import ConvergenceRule
+from ..errors import InvalidInputError
+from ..execution import make_executor
+from ..nested.codesign import Callbacks, CoDesignResult, NestedCoDesign
+from ..nested.windows import WindowSchedule
+
+__all__ = ["StudySettings", "run_studies", "run_name", "STORE_NAME"]
+
+STORE_NAME = "runs.sqlite"
+
+
+def run_name(batch_size: int) -> str:
+    """Name of the store run of the study with ``batch_size`` designs per batch."""
+    return f"batch-{int(batch_size)}"
+
+
+@dataclass(frozen=True)
+class StudySettings:
+    """Budgets and options of the case study (defaults: the full reproduction).
+
+    The window schedule is the paper's Fig. 3 on the BAT: 20 s settling, 40 s performance
+    period, windows until T_exp = 1200 s of lab time (Table 4) are used.  The outer loop stops
+    by Eq. 24 (n = 2) with a relative epsilon of 1 %, or after ``max_iterations`` batches; the
+    inner loop by Eq. 24 with 0.1 %.  A design that crashes in a window (slack tether,
+    divergence) is relaunched up to ``max_restarts`` times within its experiment; a design that
+    never flies is a failed evaluation, which enters the outer GP at the worst cost seen
+    (``failures="worst"``) so the outer loop learns to avoid the region.
+    """
+
+    seed: int = 0
+    settle_s: float = 20.0
+    perform_s: float = 40.0
+    total_s: float = 1200.0
+    epsilon: float = 1e-2
+    max_iterations: int = 15
+    inner_epsilon: float = 1e-3
+    max_windows: int | None = None
+    n_initial: int = 2
+    failures: str = "worst"
+    max_restarts: int = 3
+    theta_sp_start: float = 10.0
+
+    @classmethod
+    def quick(cls, seed: int = 0) -> StudySettings:
+        """A reduced budget for tests and smoke runs (short windows, at most 3 batches)."""
+        return cls(
+            seed=seed,
+            settle_s=5.0,
+            perform_s=10.0,
+            total_s=90.0,
+            max_iterations=3,
+            max_windows=5,
+        )
+
+    def schedule(self) -> WindowSchedule:
+        return WindowSchedule(
+            settle_s=self.settle_s, perform_s=self.perform_s, total_s=self.total_s
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class StudyProgress:
+    """Thread-safe counters the CLI draws its progress bars from."""
+
+    batch_size: int
+    iteration: int = 0
+    max_iterations: int = 0
+    in_flight: int = 0
+    evaluations: int = 0
+    failures: int = 0
+    windows: int = 0
+    best: float | None = None
+    done: bool = False
+    message: str = ""
+    lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+
+def build_study(
+    batch_size: int,
+    settings: StudySettings,
+    *,
+    executor: Executor | str,
+    store: str | Path,
+    workers: int | None = None,
+) -> NestedCoDesign:
+    """The :class:`NestedCoDesign` of one batch size on the BAT."""
+    from ..plants.bat import BATPlant  # casadi: imported only when a study is built
+
+    s = settings
+    return NestedCoDesign(
+        BATPlant(theta_sp_start=s.theta_sp_start),
+        batch_size=batch_size,
+        schedule=s.schedule(),
+        executor=executor,
+        workers=workers,
+        store=store,
+        run_name=run_name(batch_size),
+        seed=s.seed,
+        n_initial=s.n_initial,
+        convergence=ConvergenceRule(
+            epsilon=s.epsilon, n=2, relative=True, max_iterations=s.max_iterations
+        ),
+        inner_convergence=ConvergenceRule(epsilon=s.inner_epsilon, n=2, relative=True),
+        max_windows=s.max_windows,
+        failures=s.failures,
+        max_restarts=s.max_restarts,
+    )
+
+
+def check_batch_sizes(batch_sizes: Sequence[int]) -> list[int]:
+    out: list[int] = []
+    for b in batch_sizes:
+        if isinstance(b, bool) or not isinstance(b, int) or b < 1:
+            raise InvalidInputError("batch_sizes", f"must be positive integers, got {b!r}")
+        if b in out:
+            raise InvalidInputError("batch_sizes", f"{b} is given twice")
+        out.append(b)
+    if not out:
+        raise InvalidInputError("batch_sizes", "give at least one batch size")
+    return out
+
+
+def run_studies(
+    batch_sizes: Sequence[int],
+    settings: StudySettings,
+    out_dir: str | Path,
+    *,
+    workers: int | None = None,
+    executor: str = "process",
+    address: str | None = None,
+    resume: bool = False,
+    progress: Callable[[StudyProgress], None] | None = None,
+) -> tuple[dict[int, CoDesignResult], dict[str, float]]:
+    """Run one co-design study per batch size, concurrently, on one shared executor.
+
+    Returns the results by batch size and the wall times (s) of the phases.  ``progress`` is
+    called (from study threads) whenever a study's counters change.
+    """
+    sizes = check_batch_sizes(batch_sizes)
+    import torch
+
+    # The studies' threads each cap torch at one thread while they choose a batch; a global
+    # setting of one avoids their save/restore interleaving (and keeps runs bit-identical).
+    torch.set_num_threads(1)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    store = out / STORE_NAME
+    t0 = time.perf_counter()
+    states = {b: StudyProgress(b, max_iterations=settings.max_iterations) for b in sizes}
+    studies = {b: build_study(b, settings, executor="serial", store=store) for b in sizes}
+    if not resume:
+        _refuse_existing(store, [run_name(b) for b in sizes])
+    pool = make_executor(executor, workers, address)  # type: ignore[arg-type]
+    times: dict[str, float] = {}
+    try:
+        times["start_workers_s"] = time.perf_counter() - t0
+        for study in studies.values():
+            study.executor = pool
+
+        def one(b: int) -> CoDesignResult:
+            st = states[b]
+
+            def changed() -> None:
+                if progress:
+                    progress(st)
+
+            def on_batch(iteration: int, designs: list[dict[str, float]]) -> None:
+                with st.lock:
+                    st.iteration, st.in_flight = iteration + 1, len(designs)
+                changed()
+
+            def on_evaluation(e: Any, res: dict[str, Any]) -> None:
+                with st.lock:
+                    st.in_flight = max(0, st.in_flight - 1)
+                    st.evaluations += 1
+                    st.windows += len(res.get("windows", []))
+                    ok = res.get("success") and res.get("best_cost") is not None
+                    st.failures += 0 if ok else 1
+                    if ok and (st.best is None or res["best_cost"] < st.best):
+                        st.best = float(res["best_cost"])
+                changed()
+
+            try:
+                result = studies[b].run(
+                    resume=resume,
+                    callbacks=Callbacks(on_batch=on_batch, on_evaluation=on_evaluation),
+                )
+            finally:
+                with st.lock:
+                    st.done = True
+                changed()
+            with st.lock:
+                st.message = result.stop_reason
+                st.iteration = result.iterations
+                st.best = result.best_cost
+            changed()
+            return result
+
+        t1 = time.perf_counter()
+        with ThreadPoolExecutor(len(sizes), thread_name_prefix="study") as threads:
+            futures = {b: threads.submit(one, b) for b in sizes}
+            results = {b: futures[b].result() for b in sizes}
+        times["studies_s"] = time.perf_counter() - t1
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    return results, times
+
+
+def _refuse_existing(store: Path, names: list[str]) -> None:
+    if not store.exists():
+        return
+    from ..store import Store
+
+    with Store(store) as s:
+        found = [n for n in names if s.find_run(n) is not None]
+    if found:
+        raise InvalidInputError(
+            "out",
+            f"{store} already holds the runs {', '.join(found)}; pass --resume to continue "
+            "them, or choose another --out directory",
+        )

@@ -1,0 +1,149 @@
+"""End to end: ``codesign-bo reproduce --quick`` through the CLI, and resume after a kill."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from codesign_bo.store import Store
+
+CLI = [sys.executable, "-c", "from codesign_bo.cli import main; main()"]
+ARGS = ["reproduce", "--quick", "--batch-sizes", "1,3", "--workers", "2", "--seed", "2"]
+FIGURES = [
+    "fig6_convergence.png",
+    "fig7_inner_loop.png",
+    "fig8_roll_error.png",
+    "fig9_heading_error.png",
+    "fig10_zenith.png",
+]
+
+
+def _run(out: Path, *extra: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [*CLI, *ARGS, "--out", str(out), *extra], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def _finished(out: Path) -> dict[str, list[tuple]]:
+    with Store(out / "runs.sqlite") as store:
+        return {
+            name: [
+                (e.iteration, e.index, e.design, e.state.value, e.cost, e.control_best)
+                for e in store.evaluations(name)
+            ]
+            for name in ("batch-1", "batch-3")
+        }
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("repro")
+    proc = _run(out)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out, proc
+
+
+def test_outputs_exist_and_figures_are_pngs(full_run):
+    out, proc = full_run
+    for name in FIGURES:
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000, name
+    html = (out / "report.html").read_text()
+    assert all(name in html for name in FIGURES) and "Table 5" in html
+    assert "batch size 1:" in proc.stderr and "batch size 3:" in proc.stderr
+
+
+def test_summary_agrees_with_the_store(full_run):
+    out, _ = full_run
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary) == {"1", "3"}
+    with Store(out / "runs.sqlite") as store:
+        for key, s in summary.items():
+            evs = store.evaluations(f"batch-{key}")
+            done = [e for e in evs if e.state.value == "complete"]
+            assert s["evaluations"] == len(evs)
+            assert s["failures"] == sum(e.state.value == "failed" for e in evs)
+            assert s["iterations"] == len(store.batches(f"batch-{key}"))
+            assert all(e.state.value in ("complete", "failed") for e in evs)
+            best = min(done, key=lambda e: e.cost)
+            assert s["best_cost"] == best.cost and s["best_design"] == best.design
+            assert s["best_control"] == best.control_best
+            assert isinstance(s["converged"], bool)
+            assert {"select_s", "evaluate_s", "total_s"} <= set(s["wall_time_s"])
+            # iteration 0 has the two space-filling designs, later ones a full batch
+            assert len(evs) == 2 + int(key) * (s["iterations"] - 1)
+    table = json.loads((out / "table5.json").read_text())
+    assert [r["batch_size"] for r in table] == [1, 3]
+    assert table[1]["total_paper_usd"] == 49200
+
+
+def test_existing_output_needs_resume(full_run):
+    out, _ = full_run
+    proc = _run(out)
+    assert proc.returncode == 2
+    assert "--resume" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_bad_batch_sizes_are_a_clear_error(tmp_path):
+    proc = subprocess.run(
+        [*CLI, "reproduce", "--batch-sizes", "1,x", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    assert "--batch-sizes" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def _complete_count(db: Path) -> int:
+    try:
+        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1)
+        try:
+            return con.execute(
+                "SELECT COUNT(*) FROM evaluations WHERE state = 'complete'"
+            ).fetchone()[0]
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return 0
+
+
+def test_resume_after_kill_gives_the_uninterrupted_result(full_run, tmp_path):
+    reference, _ = full_run
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [*CLI, *ARGS, "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,  # its own process group: the kill takes the workers too
+    )
+    db = out / "runs.sqlite"
+    deadline = time.monotonic() + 240
+    try:
+        while _complete_count(db) < 3 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run finished before it could be killed"
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    before = {
+        name: [r for r in rows if r[3] == "complete"] for name, rows in _finished(out).items()
+    }
+    assert sum(map(len, before.values())) >= 3
+    resumed = _run(out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    after = _finished(out)
+    assert after == _finished(reference)
+    for name, rows in before.items():  # nothing finished was lost or redone
+        assert all(r in after[name] for r in rows)
+        keys = [(r[0], r[1]) for r in after[name]]
+        assert len(keys) == len(set(keys))
