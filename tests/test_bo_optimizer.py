@@ -243,3 +243,30 @@ def test_optimizer_status_uses_finished_iterations():
 def test_bad_convergence_settings(bad):
     with pytest.raises(InvalidInputError):
         ConvergenceRule(**bad)
+
+
+def test_ask_on_an_executor_equals_ask():
+    from codesign_bo.execution import SerialExecutor, make_executor
+
+    space = Space({"x1": (-5.0, 10.0), "x2": (0.0, 15.0)})
+
+    def cost(d):
+        return (d["x1"] - 1.0) ** 2 + (d["x2"] - 2.0) ** 2
+
+    def strip(rec):
+        return {k: v for k, v in rec.items() if k != "wall_time_s"}
+
+    local = BatchBayesianOptimizer(space, batch_size=3, seed=5, failures="feasibility")
+    remote = BatchBayesianOptimizer(space, batch_size=3, seed=5, failures="feasibility")
+    with make_executor("process", workers=1) as pool:
+        for it, ex in enumerate([SerialExecutor(), pool, pool, SerialExecutor()]):
+            da, db = local.ask(), remote.ask_on(ex)
+            assert da == db
+            assert strip(local.batches[-1]) == strip(remote.batches[-1])
+            if it == 1:  # a failure, so the feasibility model is used from then on
+                local.tell_failed(da[:1], "crash")
+                remote.tell_failed(db[:1], "crash")
+                da, db = da[1:], db[1:]
+            local.tell(da, [cost(d) for d in da])
+            remote.tell(db, [cost(d) for d in db])
+    assert local.history == remote.history

@@ -94,3 +94,63 @@ def test_iterations_that_measured_nothing_are_not_convergence():
     st2 = opt2.status()
     assert st2.stop and not st2.converged and "budget" in st2.reason
     assert math.isfinite(opt2.best[1])
+
+
+def _half_failing_history():
+    """Successes at x < 0.5 whose cost falls towards x = 1; failures at x > 0.6."""
+    rng = np.random.default_rng(0)
+    ok = [{"x": float(x), "y": float(y)} for x, y in zip(np.linspace(0.05, 0.45, 6), rng.random(6))]
+    bad = [
+        {"x": float(x), "y": float(y)} for x, y in zip(np.linspace(0.65, 0.95, 6), rng.random(6))
+    ]
+    hist = [
+        {"iteration": 0, "index": i, "design": d, "status": "complete", "cost": 1 - d["x"]}
+        for i, d in enumerate(ok)
+    ]
+    hist += [
+        {"iteration": 0, "index": 6 + i, "design": d, "status": "failed"} for i, d in enumerate(bad)
+    ]
+    return hist
+
+
+def test_feasibility_policy_keeps_the_batch_out_of_the_failing_region():
+    space = Space({"x": (0.0, 1.0), "y": (0.0, 1.0)})
+    picks = {}
+    for policy in ("exclude", "feasibility"):
+        opt = BatchBayesianOptimizer.from_history(
+            space, _half_failing_history(), batch_size=3, seed=0, failures=policy
+        )
+        picks[policy] = opt.ask()
+        record = opt.batches[-1]
+    # EI alone follows the falling cost into the region that failed ...
+    assert all(d["x"] > 0.6 for d in picks["exclude"])
+    # ... weighted by P(feasible) it stays between the last success and the first failure
+    assert all(0.45 < d["x"] < 0.65 for d in picks["feasibility"])
+    assert len(record["p_feasible"]) == 3 and all(0.5 < p <= 1 for p in record["p_feasible"])
+
+
+def test_feasibility_weighted_acquisition_is_log_ei_plus_log_probability():
+    import torch
+
+    from codesign_bo.bo.acquisition import log_expected_improvement
+    from codesign_bo.bo.feasibility import FeasibilityWeighted, fit_feasibility
+    from codesign_bo.bo.surrogate import fit_gp
+
+    g = torch.Generator().manual_seed(0)
+    X = torch.rand(10, 2, generator=g, dtype=torch.float64)
+    R = -((X - 0.4) ** 2).sum(-1)
+    ok = X[:, 0] < 0.7
+    model, feas = fit_gp(X[ok], R[ok]), fit_feasibility(X, ok)
+    base = log_expected_improvement(model, best_f=float(R[ok].max()))
+    acq = FeasibilityWeighted(base, feas)
+    Xq = torch.rand(7, 1, 2, generator=g, dtype=torch.float64)
+    post = feas.posterior(Xq.squeeze(1))
+    z = post.mean.squeeze(-1) / post.variance.sqrt().squeeze(-1)
+    expected = base(Xq) + torch.distributions.Normal(0.0, 1.0).cdf(z).log()
+    with torch.no_grad():
+        assert torch.allclose(acq(Xq), expected, rtol=1e-8, atol=1e-8)
+    # the labels: successes on the feasible side, failures on the other
+    p_train = torch.distributions.Normal(0.0, 1.0).cdf(
+        feas.posterior(X).mean.squeeze(-1) / feas.posterior(X).variance.sqrt().squeeze(-1)
+    )
+    assert bool((p_train[ok] > 0.5).all() and (p_train[~ok] < 0.5).all())

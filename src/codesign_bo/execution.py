@@ -52,6 +52,7 @@ __all__ = [
     "SerialExecutor",
     "available_cores",
     "make_executor",
+    "warm_up",
 ]
 
 ExecutorKind = Literal["process", "serial", "dask"]
@@ -63,6 +64,26 @@ _THREAD_VARS = (
     "NUMEXPR_NUM_THREADS",
     "VECLIB_MAXIMUM_THREADS",
 )
+
+
+def warm_up(*targets: str) -> int:
+    """Worker task: import modules and call functions named ``"module"`` or ``"module:function"``.
+
+    Submitted once per worker right after a pool starts, it lets the workers import torch and
+    build a plant's compiled model while the main process is still importing its own modules.
+    Returns the worker's process id.
+
+    >>> warm_up("json", "gc:collect") == os.getpid()
+    True
+    """
+    import importlib
+
+    for target in targets:
+        module, _, func = target.partition(":")
+        mod = importlib.import_module(module)
+        if func:
+            getattr(mod, func)()
+    return os.getpid()
 
 
 def available_cores() -> int:

@@ -24,7 +24,7 @@ import math
 import threading
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -34,6 +34,7 @@ from botorch.optim import optimize_acqf
 from ..errors import InvalidInputError, StateError
 from ..space import Space
 from .acquisition import log_expected_improvement
+from .feasibility import FeasibilityWeighted, feasibility_probability, fit_feasibility
 from .penalization import (
     LocalPenalization,
     estimate_lipschitz,
@@ -51,7 +52,7 @@ __all__ = ["BatchBayesianOptimizer", "BatchRecord", "Evaluation"]
 MATCH_TOL = 1e-9
 
 STATUSES = ("pending", "complete", "failed")
-FAILURE_POLICIES = ("exclude", "worst")
+FAILURE_POLICIES = ("exclude", "worst", "feasibility")
 _ASK_LOCK = threading.RLock()
 
 #: Grid resolution of the acquisition search in one-dimensional spaces.
@@ -82,7 +83,9 @@ class BatchRecord:
     ``radii[k]`` and ``widths[k]`` are ``r_k = (R_M - mu(p_k)) / L`` (clamped at 0) and
     ``s_k = sigma(p_k) / L`` of batch point ``k`` as a penalization center (unit-cube lengths);
     ``pending_radii`` are those of the points still under evaluation when the batch was built.
-    ``gp`` holds the fitted hyperparameters (Eq. 8) and how the fit was started.
+    ``gp`` holds the fitted hyperparameters (Eq. 8) and how the fit was started;
+    ``p_feasible[k]`` the modelled probability that point ``k`` can be evaluated (with
+    ``failures="feasibility"`` once something has failed).
     """
 
     iteration: int
@@ -98,9 +101,19 @@ class BatchRecord:
     n_observations: int = 0
     wall_time_s: float = 0.0
     gp: dict[str, Any] | None = None
+    p_feasible: list[float] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def _remote_ask(
+    state: Mapping[str, Any], n: int | None, pending: list[dict[str, float]]
+) -> tuple[list[dict[str, float]], dict[str, Any]]:
+    """Worker task of :meth:`BatchBayesianOptimizer.ask_on`."""
+    opt = BatchBayesianOptimizer.from_state_dict(state)
+    designs = opt.ask(n, pending)
+    return designs, opt.batches[-1]
 
 
 def _seed_for(seed: int, iteration: int) -> int:
@@ -137,7 +150,9 @@ class BatchBayesianOptimizer:
         leaves it out, so only the duplicate guard keeps the optimizer away from it;
         ``"worst"`` adds it with the worst cost observed so far (re-imputed at every fit), so
         expected improvement steers away from regions that fail, a common choice for
-        crash constraints (unstable designs, slack tethers).
+        crash constraints (unstable designs, slack tethers); ``"feasibility"`` keeps the cost
+        GP on the successes and weights EI by the probability of success from a second GP
+        fitted to success/failure labels (:mod:`codesign_bo.bo.feasibility`).
     torch_threads:
         Intra-op threads torch may use while a batch is chosen.  The GP systems here are tiny,
         so threads only add synchronization; on a loaded 2-core machine one thread made the
@@ -329,6 +344,33 @@ class BatchBayesianOptimizer:
             self._evals.append(Evaluation(len(self._evals), iteration, k, dict(d), kind))
         return [dict(d) for d in designs]
 
+    def ask_on(
+        self,
+        executor: Any,
+        n: int | None = None,
+        pending: Sequence[Mapping[str, float]] | None = None,
+    ) -> list[dict[str, float]]:
+        """:meth:`ask`, computed on ``executor`` (a ``concurrent.futures.Executor``).
+
+        A worker rebuilds this optimizer from :meth:`state_dict` (exactly: same history, same
+        fitted-hyperparameter warm starts, same seeds) and chooses the batch; the batch and its
+        diagnostics are then adopted here, so the result is identical to ``ask(n, pending)``.
+        This keeps the fitting off the calling process, so several optimizers (or a user's
+        own loop) can share a pool or a cluster.
+        """
+        if n is not None and (isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1):
+            raise InvalidInputError("n", f"must be None or an integer >= 1, got {n!r}")
+        extra = [self.space.validate(p, field="pending") for p in (pending or [])]
+        designs, record = executor.submit(_remote_ask, self.state_dict(), n, extra).result()
+        known = {f.name for f in fields(BatchRecord)}
+        rec = BatchRecord(**{k: v for k, v in record.items() if k in known})
+        if rec.iteration != self.iteration:  # pragma: no cover - a bug, not a user error
+            raise StateError(f"remote ask answered iteration {rec.iteration}, not {self.iteration}")
+        self._batches.append(rec)
+        for k, d in enumerate(designs):
+            self._evals.append(Evaluation(len(self._evals), rec.iteration, k, dict(d), rec.kind))
+        return [dict(d) for d in designs]
+
     def _unit(self, designs: Sequence[Mapping[str, float]]) -> torch.Tensor:
         if not designs:
             return torch.zeros(0, self.space.dim, dtype=torch.float64)
@@ -413,6 +455,16 @@ class BatchBayesianOptimizer:
             self.model_ = model
             M = estimate_max(R)  # Eq. 22
             base = log_expected_improvement(model, best_f=M)  # Eq. 14 (log form)
+            feas_model = None
+            failed = [e for e in self._evals if e.status == "failed"]
+            if self.failures == "feasibility" and failed:
+                tried = [e for e in self._evals if e.status in ("complete", "failed")]
+                feas_model = fit_feasibility(
+                    self._unit([e.design for e in tried]),
+                    torch.tensor([e.status == "complete" for e in tried]),
+                    kernel=self.kernel,
+                )
+                base = FeasibilityWeighted(base, feas_model)
             pend = torch.cat(
                 [
                     self._unit([e.design for e in self._evals if e.status == "pending"]),
@@ -470,6 +522,10 @@ class BatchBayesianOptimizer:
                 chosen.append(x)
                 taken = torch.cat([taken, x[None]])
                 record.log_acquisition.append(float(val))
+            if feas_model is not None:
+                record.p_feasible = feasibility_probability(
+                    feas_model, torch.stack(chosen)
+                ).tolist()
             if record.L is not None:
                 acq.set_X_pending(torch.stack(chosen))
                 record.radii = acq.radii.tolist()
@@ -684,7 +740,11 @@ class BatchBayesianOptimizer:
         self._evals = evals
         n_it = max((e.iteration for e in evals), default=-1) + 1
         if batches is not None:
-            self._batches = [BatchRecord(**{k: v for k, v in dict(b).items()}) for b in batches]
+            # diagnostics written by another version may have other keys: keep the known ones
+            known = {f.name for f in fields(BatchRecord)}
+            self._batches = [
+                BatchRecord(**{k: v for k, v in dict(b).items() if k in known}) for b in batches
+            ]
         else:
             self._batches = [
                 BatchRecord(

@@ -11,6 +11,13 @@ import typer
 from . import app
 from ._common import user_errors
 
+#: What each worker imports and builds while the main process imports its own modules.
+WARM_UP = (
+    "codesign_bo.nested.codesign",
+    "codesign_bo.plants.bat.integrator:get_compiled",
+    "matplotlib.pyplot",
+)
+
 
 def _parse_sizes(text: str) -> list[int]:
     from ..errors import InvalidInputError
@@ -41,22 +48,63 @@ def reproduce(
     executor: str = typer.Option("process", help="process, serial or dask."),
     address: str = typer.Option(None, help="Dask scheduler address (with --executor dask)."),
     ground_truth: Path = typer.Option(None, help="Ground-truth JSON (default: the cached one)."),
+    failures: str = typer.Option(
+        "feasibility",
+        help="Failed designs in the outer GP: feasibility (weight EI by P(success)), worst, exclude.",
+    ),
 ) -> None:
     """Run the BAT co-design for each batch size; write Figs. 6-10, Table 5, summary.json, report.html."""
     from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from ..reproduce import StudySettings
-    from ..reproduce import reproduce as run
+    from ..errors import InvalidInputError
+    from ..execution import available_cores, make_executor, warm_up
 
     console = Console(stderr=True)
     with user_errors():
         sizes = _parse_sizes(batch_sizes)
         if executor == "serial" and workers not in (None, 1):
-            from ..errors import InvalidInputError
-
             raise InvalidInputError("--workers", "the serial executor has one worker")
+        policies = ("feasibility", "worst", "exclude")  # bo.optimizer.FAILURE_POLICIES
+        if failures not in policies:
+            raise InvalidInputError(
+                "--failures", f"must be one of {', '.join(policies)}, got {failures!r}"
+            )
+        # Start the workers first: they import torch and build the BAT model while this
+        # process imports the rest.
+        pool = make_executor(executor, workers, address)  # type: ignore[arg-type]
+    try:
+        if executor == "process":
+            for _ in range(workers or available_cores()):
+                pool.submit(warm_up, *WARM_UP)
+        summary = _run(
+            pool,
+            sizes,
+            seed,
+            out,
+            workers,
+            executor,
+            resume,
+            quick,
+            ground_truth,
+            failures,
+            console,
+        )
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    _print_summary(summary, out, console)
+
+
+def _run(pool, sizes, seed, out, workers, executor, resume, quick, ground_truth, failures, console):  # noqa: ANN001, ANN202, PLR0913
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from ..reproduce import StudySettings
+    from ..reproduce import reproduce as run
+
+    with user_errors():
+        from dataclasses import replace
+
         settings = StudySettings.quick(seed) if quick else StudySettings(seed=seed)
+        settings = replace(settings, failures=failures)
         with Progress(
             TextColumn("[bold]{task.description}"),
             BarColumn(),
@@ -89,18 +137,20 @@ def reproduce(
                         best="-" if st.best is None else f"{st.best:.4g}",
                     )
 
-            summary = run(
+            return run(
                 out,
                 batch_sizes=sizes,
                 settings=settings,
                 workers=workers,
-                executor=executor,
-                address=address,
+                executor=pool,
                 resume=resume,
                 ground_truth=ground_truth,
                 progress=on_progress,
                 command="codesign-bo " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
             )
+
+
+def _print_summary(summary, out, console) -> None:  # noqa: ANN001
     for key, s in summary.items():
         d = s["best_design"] or {}
         regret = "-" if s["regret"] is None else f"{s['regret']:.4g}"

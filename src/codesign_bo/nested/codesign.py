@@ -160,6 +160,11 @@ class NestedCoDesign:
         Fresh sessions the inner loop may start for the same design after a crash (a lab
         operator relaunching the model); 0 (default) ends the inner loop at the first crash.
         Either way the best setting that ran is the design's result.
+    select_on_executor:
+        Choose each batch on the executor too (True, default): a worker rebuilds the outer
+        optimizer from its state and fits the GPs there (identical batches, see
+        :meth:`~codesign_bo.bo.optimizer.BatchBayesianOptimizer.ask_on`), so the main process
+        stays light and several studies sharing a pool do not queue on it.
     """
 
     def __init__(
@@ -184,6 +189,7 @@ class NestedCoDesign:
         failures: str = "exclude",
         max_restarts: int = 0,
         keep_series_every: int = 0,
+        select_on_executor: bool = True,
     ) -> None:
         self.plant = plant
         self.plant_space = (
@@ -230,6 +236,7 @@ class NestedCoDesign:
         self.failure_cost = failure_cost
         self.failures = failures
         self.max_restarts = max_restarts
+        self.select_on_executor = bool(select_on_executor)
         self.keep_series_every = keep_series_every
         # validates batch_size, seed, n_initial now rather than mid-run
         self._new_optimizer()
@@ -355,7 +362,7 @@ class NestedCoDesign:
                     if status.stop:
                         break
                     t = time.perf_counter()
-                    designs = opt.ask()
+                    designs = opt.ask_on(executor) if self.select_on_executor else opt.ask()
                     times["select_s"] += time.perf_counter() - t
                     record = opt.batches[-1]
                     store.add_batch(run_id, record["iteration"], designs, diagnostics=record)

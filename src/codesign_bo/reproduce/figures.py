@@ -16,7 +16,14 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["fig6_convergence", "fig7_inner_loop", "fig8_to_10", "replay_inner_loop"]
+__all__ = [
+    "fig6_convergence",
+    "fig7_inner_loop",
+    "fig8_to_10",
+    "render_fig7",
+    "render_fig8_to_10",
+    "replay_inner_loop",
+]
 
 _PLANT = (("x_cm_offset", "x_cm - x_cb [cm]", 100.0), ("area_h", "A_H [1e-3 m^2]", 1e3))
 
@@ -177,3 +184,57 @@ def fig8_to_10(
         plt.close(fig)
         paths.append(p)
     return paths
+
+
+def render_fig7(
+    design: Mapping[str, float],
+    windows: Sequence[Mapping[str, Any]],
+    settle_s: float,
+    perform_s: float,
+    theta_sp_start: float,
+    title: str,
+    path: Path,
+) -> Path:
+    """Worker task: replay one inner loop and draw Fig. 7."""
+    trace = replay_inner_loop(design, windows, settle_s, perform_s, theta_sp_start)
+    return fig7_inner_loop(trace, title, path)
+
+
+def render_fig8_to_10(
+    before: Mapping[str, Any],
+    after: Mapping[str, Any],
+    settle_s: float,
+    duration_s: float,
+    out_dir: Path,
+) -> dict[str, Any]:
+    """Worker task: simulate the initial and the final design independently, draw Figs. 8-10.
+
+    ``before``/``after`` hold ``design`` and ``theta_sp``; returns what was simulated.
+    """
+    from ..plants.bat import simulate
+
+    sims = [
+        simulate(x["design"], x["theta_sp"], duration_s, settle_s=settle_s) for x in (before, after)
+    ]
+    labels = (
+        f"before: initial design, theta_sp = {before['theta_sp']:.1f} deg (J = {sims[0].cost:.3g})",
+        f"after: best design, theta_sp* = {after['theta_sp']:.1f} deg (J = {sims[1].cost:.3g})",
+    )
+    paths = fig8_to_10(sims[0], sims[1], labels, out_dir)
+    return {
+        "duration_s": duration_s,
+        "settle_s": settle_s,
+        "before": {
+            **before,
+            "cost": sims[0].cost,
+            "success": sims[0].success,
+            "message": sims[0].message,
+        },
+        "after": {
+            **after,
+            "cost": sims[1].cost,
+            "success": sims[1].success,
+            "message": sims[1].message,
+        },
+        "figures": [p.name for p in paths],
+    }

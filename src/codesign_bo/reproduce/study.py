@@ -47,8 +47,9 @@ class StudySettings:
     by Eq. 24 (n = 2) with a relative epsilon of 1 %, or after ``max_iterations`` batches; the
     inner loop by Eq. 24 with 0.1 %.  A design that crashes in a window (slack tether,
     divergence) is relaunched up to ``max_restarts`` times within its experiment; a design that
-    never flies is a failed evaluation, which enters the outer GP at the worst cost seen
-    (``failures="worst"``) so the outer loop learns to avoid the region.
+    never flies is a failed evaluation: the outer loop weights EI by the probability that a
+    design flies, from a GP on the success/failure labels (``failures="feasibility"``), and so
+    learns to avoid the regions that fail (``"worst"`` and ``"exclude"`` are the other choices).
     """
 
     seed: int = 0
@@ -60,7 +61,7 @@ class StudySettings:
     inner_epsilon: float = 1e-3
     max_windows: int | None = None
     n_initial: int = 2
-    failures: str = "worst"
+    failures: str = "feasibility"
     max_restarts: int = 3
     theta_sp_start: float = 10.0
 
@@ -153,15 +154,17 @@ def run_studies(
     out_dir: str | Path,
     *,
     workers: int | None = None,
-    executor: str = "process",
+    executor: str | Executor = "process",
     address: str | None = None,
     resume: bool = False,
     progress: Callable[[StudyProgress], None] | None = None,
 ) -> tuple[dict[int, CoDesignResult], dict[str, float]]:
     """Run one co-design study per batch size, concurrently, on one shared executor.
 
-    Returns the results by batch size and the wall times (s) of the phases.  ``progress`` is
-    called (from study threads) whenever a study's counters change.
+    ``executor`` is a kind for :func:`~codesign_bo.execution.make_executor` (the pool is made
+    and shut down here) or an executor the caller owns.  Returns the results by batch size and
+    the wall times (s) of the phases.  ``progress`` is called (from study threads) whenever a
+    study's counters change.
     """
     sizes = check_batch_sizes(batch_sizes)
     import torch
@@ -177,7 +180,8 @@ def run_studies(
     studies = {b: build_study(b, settings, executor="serial", store=store) for b in sizes}
     if not resume:
         _refuse_existing(store, [run_name(b) for b in sizes])
-    pool = make_executor(executor, workers, address)  # type: ignore[arg-type]
+    own_pool = isinstance(executor, str)
+    pool = make_executor(executor, workers, address) if own_pool else executor  # type: ignore[arg-type]
     times: dict[str, float] = {}
     try:
         times["start_workers_s"] = time.perf_counter() - t0
@@ -229,7 +233,8 @@ def run_studies(
             results = {b: futures[b].result() for b in sizes}
         times["studies_s"] = time.perf_counter() - t1
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        if own_pool:
+            pool.shutdown(wait=True, cancel_futures=True)
     return results, times
 
 
