@@ -99,9 +99,13 @@ def test_iterations_that_measured_nothing_are_not_convergence():
 def _half_failing_history():
     """Successes at x < 0.5 whose cost falls towards x = 1; failures at x > 0.6."""
     rng = np.random.default_rng(0)
-    ok = [{"x": float(x), "y": float(y)} for x, y in zip(np.linspace(0.05, 0.45, 6), rng.random(6))]
+    ok = [
+        {"x": float(x), "y": float(y)}
+        for x, y in zip(np.linspace(0.05, 0.45, 6), rng.random(6), strict=True)
+    ]
     bad = [
-        {"x": float(x), "y": float(y)} for x, y in zip(np.linspace(0.65, 0.95, 6), rng.random(6))
+        {"x": float(x), "y": float(y)}
+        for x, y in zip(np.linspace(0.65, 0.95, 6), rng.random(6), strict=True)
     ]
     hist = [
         {"iteration": 0, "index": i, "design": d, "status": "complete", "cost": 1 - d["x"]}
