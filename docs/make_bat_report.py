@@ -272,6 +272,9 @@ def main() -> None:
         f"- **Cost weights** k1 = {cost.K1:g}, k2 = {cost.K2:g}, k3 = {cost.K3:g} (1/(rad^2 s)): the three terms are "
         f"comparable at the nominal design, theta_sp = 12 deg: zenith {r_nom.cost_terms['zenith']:.2f}, heading "
         f"{r_nom.cost_terms['heading']:.2f}, roll {r_nom.cost_terms['roll']:.2f} over a 40 s performance period.\n"
+        "- **Set-point slew between windows** (not in the sheet): in a co-design session (`BATPlant`) the flight "
+        "computer moves theta_sp to a new window's value at 2 deg/s in 0.5 s stairs, inside the settling period; a "
+        "step of several degrees jerked the rear tethers slack at designs that fly steadily at both settings.\n"
     )
     w("## Trim over the design box\n")
     w(f"![trim]({fig_trim})\n")

@@ -270,7 +270,9 @@ class Space:
             raise InvalidInputError("n", f"must be a non-negative integer, got {n!r}")
         if n == 0:
             return []
-        u = qmc.Sobol(d=self.dim, scramble=True, seed=seed).random(int(n))
+        from ._sobol import sobol_draw
+
+        u = sobol_draw(qmc.Sobol(d=self.dim, scramble=True, seed=seed), int(n))
         return list(self.from_unit(u))  # type: ignore[arg-type]
 
     # --- persistence -----------------------------------------------------------------

@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
@@ -312,7 +313,10 @@ class BatchBayesianOptimizer:
         # torch's random state and thread setting are process-wide: optimizers asked from
         # several threads (one study per thread) take turns, so each batch depends only on
         # its own optimizer's history.
-        with _ASK_LOCK:
+        with _ASK_LOCK, warnings.catch_warnings():
+            # GPyTorch rounds tiny negative posterior variances (round-off at the data) up to
+            # 1e-10 and says so; harmless here, and it would flood a campaign's console.
+            warnings.filterwarnings("ignore", message="Negative variance values detected")
             threads = torch.get_num_threads()
             torch.set_num_threads(self.torch_threads)
             try:

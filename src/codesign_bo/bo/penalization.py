@@ -22,7 +22,6 @@ All distances, gradients, means and deviations are in the unit cube and in the u
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +32,8 @@ from scipy.optimize import minimize
 from scipy.special import erfc
 from scipy.stats import qmc
 from torch import Tensor
+
+from .._sobol import sobol_draw
 
 __all__ = [
     "LipschitzEstimate",
@@ -54,17 +55,6 @@ MIN_WIDTH = 1e-12
 def sobol_engine(d: int, seed: int) -> qmc.Sobol:
     """A scrambled Sobol engine (SciPy's: float64 whatever torch's default dtype is)."""
     return qmc.Sobol(d=d, scramble=True, seed=int(seed) % 2**32)
-
-
-def sobol_draw(engine: qmc.Sobol, n: int) -> np.ndarray:
-    """The next ``n`` points of ``engine``.
-
-    SciPy warns when ``n`` is not a power of two (the sequence's balance needs whole blocks);
-    the designs here are taken one by one or in odd numbers on purpose, so that is silenced.
-    """
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*balance properties of Sobol")
-        return engine.random(n)
 
 
 def sobol(d: int, n: int, seed: int) -> Tensor:
@@ -141,39 +131,49 @@ def estimate_lipschitz(
     best_x = cand[int(norms.argmax())].clone()
     best = raw_max
 
+    top = torch.topk(norms, k=min(n_refine, norms.numel())).indices
+    k = int(top.numel())
+
+    # The k starts are refined together: one L-BFGS-B run on the stacked k x d variables
+    # whose objective is the sum of the (independent) -||grad mu||^2 terms.
     def neg_sq(x: np.ndarray) -> tuple[float, np.ndarray]:
-        xt = torch.tensor(x, dtype=torch.float64).reshape(1, d).requires_grad_(True)
+        xt = torch.tensor(x, dtype=torch.float64).reshape(k, d).requires_grad_(True)
         with torch.enable_grad():
             g = posterior_mean_gradient_norm(model, xt, create_graph=True)
             val = g.pow(2).sum()
             if not val.requires_grad:
-                return -float(val), np.zeros(d)
+                return -float(val), np.zeros(k * d)
             (dval,) = torch.autograd.grad(val, xt, allow_unused=True, materialize_grads=True)
         return -float(val.detach()), -dval.reshape(-1).numpy()
 
     def neg_sq_value(x: np.ndarray) -> float:
-        xt = torch.tensor(x, dtype=torch.float64).reshape(1, d)
+        xt = torch.tensor(x, dtype=torch.float64).reshape(k, d)
         with torch.enable_grad():
             return -float(posterior_mean_gradient_norm(model, xt).detach().pow(2).sum())
 
-    top = torch.topk(norms, k=min(n_refine, norms.numel())).indices
+    x0 = cand[top].reshape(-1).numpy()
     try:  # exact gradient by double backward where the kernel supports it
-        neg_sq(cand[int(top[0])].numpy())
+        neg_sq(x0)
         fun, jac = neg_sq, True
     except (NotImplementedError, RuntimeError):  # e.g. Matern's cdist has no double backward
         fun, jac = neg_sq_value, None
-    for i in top.tolist():
-        res = minimize(
-            fun,
-            cand[i].numpy(),
-            jac=jac,
-            method="L-BFGS-B",
-            bounds=[(0.0, 1.0)] * d,
-            options={"maxiter": 50},
-        )
-        val = math.sqrt(max(-float(res.fun), 0.0))
-        if np.isfinite(val) and val > best:
-            best, best_x = val, torch.tensor(res.x, dtype=torch.float64)
+    res = minimize(
+        fun,
+        x0,
+        jac=jac,
+        method="L-BFGS-B",
+        bounds=[(0.0, 1.0)] * (k * d),
+        # L enters the penalizer's radius only; a relative accuracy of 1e-6 in ||grad mu||^2
+        # is plenty and saves most of the iterations of the default tolerance
+        options={"maxiter": 50, "ftol": 1e-6},
+    )
+    xr = torch.tensor(res.x, dtype=torch.float64).reshape(k, d)
+    with torch.enable_grad():
+        refined = posterior_mean_gradient_norm(model, xr).detach()
+    i = int(refined.argmax())
+    val = float(refined[i])
+    if math.isfinite(val) and val > best:
+        best, best_x = val, xr[i].clone()
     spread = float(R_data.max() - R_data.min()) if R_data.numel() > 1 else 0.0
     floor = spread / math.sqrt(d) if spread > 0 else 1.0
     return LipschitzEstimate(L=max(best, floor), argmax=best_x.tolist(), floor=floor, raw_max=best)

@@ -131,6 +131,24 @@ class Callbacks:
 class NestedCoDesign:
     """Algorithm 1: outer batch BO over plant designs, inner online BO over control settings.
 
+    On the toy plant (optimum a = 0.3, b = 0.6, u = 0.53, cost 0), two designs per batch:
+
+    >>> from codesign_bo import ConvergenceRule, NestedCoDesign, WindowSchedule
+    >>> from codesign_bo.plants.toy import FirstOrderToyPlant
+    >>> codesign = NestedCoDesign(
+    ...     FirstOrderToyPlant(),
+    ...     batch_size=2,
+    ...     schedule=WindowSchedule(settle_s=5.0, perform_s=5.0, total_s=100.0),
+    ...     executor="serial",
+    ...     convergence=ConvergenceRule(epsilon=1e-3, relative=True, max_iterations=3),
+    ...     seed=0,
+    ... )
+    >>> result = codesign.run()
+    >>> result.iterations, result.evaluations, result.failures
+    (3, 6, 0)
+    >>> result.best_cost < result.best_per_iteration[0]
+    True
+
     Parameters
     ----------
     plant:

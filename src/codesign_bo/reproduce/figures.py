@@ -37,6 +37,13 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path: Path) -> Path:  # noqa: ANN001
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def fig6_convergence(histories: Mapping[int, Sequence[Mapping[str, Any]]], path: Path) -> Path:
     """Fig. 6: one column per batch size; rows x_cm - x_cb, A_H, theta_sp*, J per iteration.
 
@@ -84,10 +91,7 @@ def fig6_convergence(histories: Mapping[int, Sequence[Mapping[str, Any]]], path:
             lo, hi = min(finite), np.percentile(finite, 90)
             axes[3][col].set_ylim(lo - 0.05 * (hi - lo + 1e-9), hi + 0.3 * (hi - lo + 1e-9))
     fig.suptitle("Fig. 6: plant parameters, control parameter and cost per iteration (x: failed)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def replay_inner_loop(
@@ -136,10 +140,7 @@ def fig7_inner_loop(trace: Mapping[str, np.ndarray], title: str, path: Path) -> 
     ax.set_ylabel("angle [deg]")
     ax.set_title(f"Fig. 7: inner loop, {title}")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def fig8_to_10(
@@ -178,11 +179,7 @@ def fig8_to_10(
             f"{tag}: {'(zoomed) ' if zoom else ''}{ylabel.split(' [')[0]}, before and after"
         )
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        p = out_dir / fname
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
+        paths.append(_save(plt, fig, out_dir / fname))
     return paths
 
 

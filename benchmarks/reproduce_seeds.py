@@ -1,0 +1,112 @@
+"""The case study over several seeds: iterations to converge, experiments, regret, priced cost.
+
+One seed is one reproduction (``codesign-bo reproduce --seed S``, default budgets, batch sizes
+1, 3 and 4).  Prints per batch size the median and range over the seeds, and writes every run
+to ``benchmarks/results/reproduce_seeds.json``.
+
+    python benchmarks/reproduce_seeds.py [--seeds 0-9] [--workers 2] [--failures feasibility]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+OUT = Path(__file__).parent / "results" / "reproduce_seeds.json"
+
+
+def _seeds(text: str) -> list[int]:
+    if "-" in text:
+        a, b = text.split("-")
+        return list(range(int(a), int(b) + 1))
+    return [int(s) for s in text.split(",")]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="0-9")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--failures", default="feasibility")
+    ap.add_argument("--out", type=Path, default=OUT)
+    args = ap.parse_args()
+
+    from codesign_bo import economics
+    from codesign_bo.reproduce.report import load_ground_truth
+    from codesign_bo.reproduce.study import StudySettings, run_studies
+
+    gt = load_ground_truth()
+    j_star = gt["optimum"]["J"] if gt else None
+    rows = []
+    for seed in _seeds(args.seeds):
+        settings = replace(StudySettings(seed=seed), failures=args.failures)
+        t = time.perf_counter()
+        with tempfile.TemporaryDirectory() as tmp:
+            results, _ = run_studies([1, 3, 4], settings, tmp, workers=args.workers)
+        wall = time.perf_counter() - t
+        for b, r in results.items():
+            rows.append(
+                {
+                    "seed": seed,
+                    "batch_size": b,
+                    "iterations": r.iterations,
+                    "evaluations": r.evaluations,
+                    "failures": r.failures,
+                    "converged": r.converged,
+                    "best_cost": r.best_cost,
+                    "best_design": r.best_design,
+                    "best_control": r.best_control,
+                    "regret": None
+                    if (j_star is None or r.best_cost is None)
+                    else r.best_cost - j_star,
+                    "priced_cost_usd": economics.c_total(b, max(r.iterations, 1)).total,
+                }
+            )
+        print(f"seed {seed}: {wall:.1f} s", flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(
+        json.dumps(
+            {
+                "command": f"python benchmarks/reproduce_seeds.py --seeds {args.seeds} "
+                f"--failures {args.failures}",
+                "ground_truth_J": j_star,
+                "runs": rows,
+            },
+            indent=1,
+        )
+        + "\n"
+    )
+    print(f"ground truth J* = {j_star}")
+    print(
+        "batch  iterations        experiments       failed   converged  regret (median, max)   priced $ (median)"
+    )
+    for b in (1, 3, 4):
+        mine = [r for r in rows if r["batch_size"] == b]
+        it = np.array([r["iterations"] for r in mine])
+        ev = np.array([r["evaluations"] for r in mine])
+        fa = np.array([r["failures"] for r in mine])
+        rg = np.array([r["regret"] for r in mine if r["regret"] is not None], float)
+        pc = np.array([r["priced_cost_usd"] for r in mine])
+        conv = sum(r["converged"] for r in mine)
+        print(
+            f"{b:>5}  {np.median(it):4.1f} [{it.min()}-{it.max()}]   {np.median(ev):5.1f} "
+            f"[{ev.min()}-{ev.max()}]   {np.median(fa):4.1f}   {conv}/{len(mine)}      "
+            f"{np.median(rg) if rg.size else float('nan'):.3f}, {rg.max() if rg.size else float('nan'):.3f}"
+            f"          {np.median(pc):8.0f}"
+        )
+    paper = economics.paper_table5()
+    print(
+        "paper (Table 5 implied): "
+        + ", ".join(
+            f"N={n}: {p['iterations']} iterations, ${p['paper_total']}" for n, p in paper.items()
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
