@@ -147,3 +147,17 @@ def test_resume_after_kill_gives_the_uninterrupted_result(full_run, tmp_path):
         assert all(r in after[name] for r in rows)
         keys = [(r[0], r[1]) for r in after[name]]
         assert len(keys) == len(set(keys))
+
+
+def test_out_that_is_a_file_is_a_clear_error(tmp_path):
+    target = tmp_path / "not-a-dir"
+    target.write_text("x")
+    proc = subprocess.run(
+        [*CLI, "reproduce", "--quick", "--out", str(target), "--workers", "1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert "not a directory" in proc.stderr and "Traceback" not in proc.stderr
+    assert target.read_text() == "x"

@@ -173,7 +173,12 @@ def run_studies(
     # setting of one avoids their save/restore interleaving (and keeps runs bit-identical).
     torch.set_num_threads(1)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise InvalidInputError("out", f"{str(out)!r} exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidInputError("out", f"cannot create {str(out)!r}: {exc.strerror}") from None
     store = out / STORE_NAME
     t0 = time.perf_counter()
     states = {b: StudyProgress(b, max_iterations=settings.max_iterations) for b in sizes}
