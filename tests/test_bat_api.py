@@ -142,3 +142,17 @@ def test_cli_bad_value_names_the_field():
     assert res.exit_code == 2
     assert "area_h" in res.output
     assert "Traceback" not in res.output
+
+
+def test_window_result_to_pandas_and_plot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    session = BATPlant().start({"x_cm_offset": 0.0, "area_h": 3.0e-3})
+    w = session.run_window({"theta_sp": 12.0}, settle_s=2.0, perform_s=3.0)
+    df = w.to_pandas()
+    assert {"pitch", "roll", "heading_error", "zenith", "theta_sp"} <= set(df.columns)
+    assert np.array_equal(df.index.to_numpy(), w.t) and len(df) == round(5.0 / 0.05)
+    assert np.allclose(df["roll"].to_numpy(), w.series["roll"])
+    ax = w.plot()
+    assert len(ax.get_lines()) == len(w.series)

@@ -42,6 +42,34 @@ class WindowResult:
     series: dict[str, np.ndarray] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
 
+    def to_pandas(self) -> Any:
+        """The window's time series as a ``pandas.DataFrame`` indexed by time ``t`` (s).
+
+        >>> w = WindowResult(True, 1.5, t=np.array([0.0, 0.5]), series={"y": np.array([1.0, 2.0])})
+        >>> w.to_pandas().loc[0.5, "y"]
+        np.float64(2.0)
+        """
+        import pandas as pd
+
+        df = pd.DataFrame({k: np.asarray(v) for k, v in self.series.items()}, index=self.t)
+        df.index.name = "t"
+        return df
+
+    def plot(self, ax: Any = None) -> Any:
+        """Every series against time in one axes (``ax`` or a new figure); returns the axes."""
+        if ax is None:
+            import matplotlib.pyplot as plt
+
+            _fig, ax = plt.subplots(figsize=(7, 3.5))
+        for name, values in self.series.items():
+            ax.plot(self.t, values, lw=0.8, label=name)
+        ax.set_xlabel("t [s]")
+        ax.set_title(
+            f"window: cost {self.cost:.4g}" + ("" if self.success else f" ({self.message})")
+        )
+        ax.legend(fontsize=7)
+        return ax
+
 
 @runtime_checkable
 class Session(Protocol):
