@@ -270,3 +270,29 @@ def test_ask_on_an_executor_equals_ask():
             local.tell(da, [cost(d) for d in da])
             remote.tell(db, [cost(d) for d in db])
     assert local.history == remote.history
+
+
+def test_a_bookkeeping_process_never_imports_torch():
+    """With the fitting on a worker (ask_on), the main process stays light."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent(
+        """
+        import sys
+        import codesign_bo.reproduce, codesign_bo.nested.codesign
+        from codesign_bo import BatchBayesianOptimizer, Space
+        from codesign_bo.execution import make_executor
+        opt = BatchBayesianOptimizer(Space({"x": (0.0, 1.0)}), batch_size=2, seed=0)
+        with make_executor("process", workers=1) as pool:
+            for _ in range(2):
+                d = opt.ask_on(pool)
+                opt.tell(d, [x["x"] ** 2 for x in d])
+        print("torch" in sys.modules, len(opt.history), opt.status().reason)
+        """
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
+    assert out.stdout.split()[:2] == ["False", "4"]

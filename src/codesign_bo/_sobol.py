@@ -3,11 +3,21 @@
 from __future__ import annotations
 
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.stats import qmc
 
-__all__ = ["sobol_draw"]
+if TYPE_CHECKING:
+    from scipy.stats import qmc
+
+__all__ = ["sobol_draw", "sobol_engine"]
+
+
+def sobol_engine(d: int, seed: int) -> qmc.Sobol:
+    """A scrambled Sobol engine (SciPy's: float64 whatever torch's default dtype is)."""
+    from scipy.stats import qmc  # scipy.stats takes half a second to import
+
+    return qmc.Sobol(d=d, scramble=True, seed=int(seed) % 2**32)
 
 
 def sobol_draw(engine: qmc.Sobol, n: int) -> np.ndarray:

@@ -29,23 +29,24 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
-import torch
-from botorch.optim import optimize_acqf
 
+from .._lazy import lazy_module
+from .._sobol import sobol_draw, sobol_engine
 from ..errors import InvalidInputError, StateError
 from ..space import Space
-from .acquisition import log_expected_improvement
-from .feasibility import FeasibilityWeighted, feasibility_probability, fit_feasibility
-from .penalization import (
-    LocalPenalization,
-    estimate_lipschitz,
-    estimate_max,
-    sobol,
-    sobol_draw,
-    sobol_engine,
-)
 from .stopping import ConvergenceRule, StopStatus
-from .surrogate import Kernel, fit_gp, gp_hyperparameters, log_marginal_likelihood
+
+# torch, BoTorch and the GP modules load on the first batch that needs them: a process that
+# only keeps the books (tell, state, or ask_on with the fitting on a worker) never pays for
+# them, which keeps a campaign's main process light and its start fast.
+torch = lazy_module("torch")
+_acq = lazy_module("codesign_bo.bo.acquisition")
+_feas = lazy_module("codesign_bo.bo.feasibility")
+_pen = lazy_module("codesign_bo.bo.penalization")
+_sur = lazy_module("codesign_bo.bo.surrogate")
+_botorch_optim = lazy_module("botorch.optim")
+
+Kernel = str  # "se" or "matern52" (see surrogate.Kernel)
 
 __all__ = ["BatchBayesianOptimizer", "BatchRecord", "Evaluation"]
 
@@ -420,7 +421,7 @@ class BatchBayesianOptimizer:
             fits.append(
                 (
                     "warm",
-                    fit_gp(
+                    _sur.fit_gp(
                         X,
                         R,
                         kernel=self.kernel,
@@ -431,12 +432,12 @@ class BatchBayesianOptimizer:
             )
         cold_n = prev["cold_fit_n"] if prev is not None else 0
         if prev is None or n >= 2 * cold_n:
-            fits.append(("cold", fit_gp(X, R, kernel=self.kernel, noise_free=self.noise_free)))
+            fits.append(("cold", _sur.fit_gp(X, R, kernel=self.kernel, noise_free=self.noise_free)))
             cold_n = n
-        scored = [(log_marginal_likelihood(m), i, how, m) for i, (how, m) in enumerate(fits)]
+        scored = [(_sur.log_marginal_likelihood(m), i, how, m) for i, (how, m) in enumerate(fits)]
         mll, _, how, model = max(scored, key=lambda t: (t[0], -t[1]))
         info = {
-            "hyperparameters": gp_hyperparameters(model),
+            "hyperparameters": _sur.gp_hyperparameters(model),
             "cold_fit_n": cold_n,
             "start": how,
             "log_marginal_likelihood": mll,
@@ -457,18 +458,18 @@ class BatchBayesianOptimizer:
             torch.manual_seed(seed)
             model, gp_info = self._fit(X, R)
             self.model_ = model
-            M = estimate_max(R)  # Eq. 22
-            base = log_expected_improvement(model, best_f=M)  # Eq. 14 (log form)
+            M = _pen.estimate_max(R)  # Eq. 22
+            base = _acq.log_expected_improvement(model, best_f=M)  # Eq. 14 (log form)
             feas_model = None
             failed = [e for e in self._evals if e.status == "failed"]
             if self.failures == "feasibility" and failed:
                 tried = [e for e in self._evals if e.status in ("complete", "failed")]
-                feas_model = fit_feasibility(
+                feas_model = _feas.fit_feasibility(
                     self._unit([e.design for e in tried]),
                     torch.tensor([e.status == "complete" for e in tried]),
                     kernel=self.kernel,
                 )
-                base = FeasibilityWeighted(base, feas_model)
+                base = _feas.FeasibilityWeighted(base, feas_model)
             pend = torch.cat(
                 [
                     self._unit([e.design for e in self._evals if e.status == "pending"]),
@@ -477,16 +478,16 @@ class BatchBayesianOptimizer:
             )
             record = BatchRecord(iteration, "penalized", [], R_M=M, gp=gp_info)
             if n > 1 or len(pend):
-                lip = estimate_lipschitz(model, X, R, seed=seed % (2**31))  # Eq. 23
+                lip = _pen.estimate_lipschitz(model, X, R, seed=seed % (2**31))  # Eq. 23
                 record.L, record.L_floor = lip.L, lip.floor
-                acq = LocalPenalization(model, base, L=lip.L, M=M, X_pending=pend)
+                acq = _pen.LocalPenalization(model, base, L=lip.L, M=M, X_pending=pend)
                 record.pending_radii = acq.radii.tolist()
             else:
-                acq = LocalPenalization(model, base, L=1.0, M=M)  # no centers: plain log EI
+                acq = _pen.LocalPenalization(model, base, L=1.0, M=M)  # no centers: plain log EI
             bounds = torch.stack([torch.zeros(d), torch.ones(d)]).to(torch.float64)
             # Raw samples and their base acquisition are computed once per batch; each greedy
             # step only adds the (cheap) penalties to pick its starting points (Algorithm 3).
-            raw = sobol(d, self.raw_samples, seed).unsqueeze(-2)
+            raw = _pen.sobol(d, self.raw_samples, seed).unsqueeze(-2)
             with torch.no_grad():
                 raw_base = base(raw)
             # In one dimension the acquisition is maximized exactly on a fine grid (spacing
@@ -511,7 +512,7 @@ class BatchBayesianOptimizer:
                     x, val = grid[i].reshape(-1), vals[i]
                 else:
                     starts = raw[torch.topk(raw_vals, k=min(self.num_restarts, len(raw))).indices]
-                    cand, val = optimize_acqf(
+                    cand, val = _botorch_optim.optimize_acqf(
                         acq,
                         bounds=bounds,
                         q=1,
@@ -527,7 +528,7 @@ class BatchBayesianOptimizer:
                 taken = torch.cat([taken, x[None]])
                 record.log_acquisition.append(float(val))
             if feas_model is not None:
-                record.p_feasible = feasibility_probability(
+                record.p_feasible = _feas.feasibility_probability(
                     feas_model, torch.stack(chosen)
                 ).tolist()
             if record.L is not None:
@@ -564,15 +565,16 @@ class BatchBayesianOptimizer:
             )
         valid = [self.space.validate(d, field=f"{field}[{i}]") for i, d in enumerate(designs)]
         pending_idx = [i for i, e in enumerate(self._evals) if e.status == "pending"]
-        P = self._unit([self._evals[i].design for i in pending_idx])
+        P = np.asarray(self.space.to_unit([self._evals[i].design for i in pending_idx]))
+        P = P.reshape(len(pending_idx), self.space.dim)
         used: set[int] = set()
         out: list[int | None] = []
         for i, d in enumerate(valid):
-            x = self._unit([d])[0]
+            x = np.asarray(self.space.to_unit([d])).reshape(self.space.dim)
             match = None
             if len(pending_idx):
-                dist = (P - x).norm(dim=-1)
-                for j in torch.argsort(dist).tolist():
+                dist = np.linalg.norm(P - x, axis=-1)
+                for j in np.argsort(dist, kind="stable").tolist():
                     if dist[j] > MATCH_TOL:
                         break
                     if pending_idx[j] not in used:

@@ -30,10 +30,9 @@ from botorch.acquisition import AcquisitionFunction
 from botorch.models.model import Model
 from scipy.optimize import minimize
 from scipy.special import erfc
-from scipy.stats import qmc
 from torch import Tensor
 
-from .._sobol import sobol_draw
+from .._sobol import sobol_draw, sobol_engine
 
 __all__ = [
     "LipschitzEstimate",
@@ -50,11 +49,6 @@ __all__ = [
 DISTANCE_EPS = 1e-9
 #: Smallest width ``s_j`` (unit-cube length) so a zero posterior deviation cannot divide by zero.
 MIN_WIDTH = 1e-12
-
-
-def sobol_engine(d: int, seed: int) -> qmc.Sobol:
-    """A scrambled Sobol engine (SciPy's: float64 whatever torch's default dtype is)."""
-    return qmc.Sobol(d=d, scramble=True, seed=int(seed) % 2**32)
 
 
 def sobol(d: int, n: int, seed: int) -> Tensor:

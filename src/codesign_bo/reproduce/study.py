@@ -14,6 +14,7 @@ Everything is written to one SQLite store (``runs.sqlite``, one run per batch si
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -167,11 +168,11 @@ def run_studies(
     study's counters change.
     """
     sizes = check_batch_sizes(batch_sizes)
-    import torch
-
-    # The studies' threads each cap torch at one thread while they choose a batch; a global
-    # setting of one avoids their save/restore interleaving (and keeps runs bit-identical).
-    torch.set_num_threads(1)
+    if "torch" in sys.modules:  # batches are chosen on the executor; torch is loaded only
+        # when a caller chose in-process selection: then the studies' threads each cap torch
+        # at one thread while they choose a batch, and a global setting of one avoids their
+        # save/restore interleaving.
+        sys.modules["torch"].set_num_threads(1)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InvalidInputError("out", f"{str(out)!r} exists and is not a directory")
