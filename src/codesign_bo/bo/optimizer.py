@@ -518,7 +518,7 @@ class BatchBayesianOptimizer:
                         q=1,
                         num_restarts=len(starts),
                         batch_initial_conditions=starts,
-                        options={"maxiter": 100},
+                        options={"maxiter": 100, "factr": 1e8},
                         retry_on_optimization_warning=False,
                     )
                     x = cand.detach().reshape(-1).clamp(0.0, 1.0)

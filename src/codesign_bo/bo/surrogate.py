@@ -102,7 +102,10 @@ def fit_gp(
         warnings.simplefilter(
             "ignore"
         )  # optimization warnings are handled by fit_gpytorch_mll's retries
-        fit_gpytorch_mll(mll)
+        # ftol 1e-7 (relative change of the MLL between L-BFGS-B steps): cold fits reach the
+        # same optimum as SciPy's default 2.2e-9 to the printed digits, while warm-started
+        # refits stop ~3x sooner instead of polishing a flat optimum.
+        fit_gpytorch_mll(mll, optimizer_kwargs={"options": {"ftol": 1e-7}})
     model.eval()
     return model
 
