@@ -582,7 +582,9 @@ class BatchBayesianOptimizer:
                         break
             if match is None and not allow_unasked:
                 told = any(
-                    e.status != "pending" and (self._unit([e.design])[0] - x).norm() <= MATCH_TOL
+                    e.status != "pending"
+                    and np.linalg.norm(np.asarray(self.space.to_unit([e.design])).ravel() - x)
+                    <= MATCH_TOL
                     for e in self._evals
                 )
                 why = (
