@@ -80,6 +80,10 @@ def test_summary_agrees_with_the_store(full_run):
             assert {"select_s", "evaluate_s", "total_s"} <= set(s["wall_time_s"])
             # iteration 0 has the two space-filling designs, later ones a full batch
             assert len(evs) == 2 + int(key) * (s["iterations"] - 1)
+            # --quick windows are shorter than the ground truth's: J is another integral there
+            assert s["regret"] is None
+    meta = json.loads((out / "meta.json").read_text())
+    assert "no regret" in meta["ground_truth_note"] or meta["ground_truth"] is None
     table = json.loads((out / "table5.json").read_text())
     assert [r["batch_size"] for r in table] == [1, 3]
     assert table[1]["total_paper_usd"] == 49200

@@ -126,6 +126,17 @@ def reproduce(
         if own_pool:
             pool.shutdown(wait=True, cancel_futures=True)
     gt = report.load_ground_truth(ground_truth)
+    gt_note = ""
+    if gt is not None and (
+        gt.get("settle_s") != settings.settle_s or gt.get("perform_s") != settings.perform_s
+    ):
+        # J is an integral over the performance period: another window length is another J
+        gt_note = (
+            f"ground truth was computed for {gt.get('settle_s')} s settle + "
+            f"{gt.get('perform_s')} s performance windows, these runs use {settings.settle_s} + "
+            f"{settings.perform_s} s: no regret reported"
+        )
+        gt = None
     summary = report.summarize(results, gt)
     table = report.table5(summary)
     times["total_s"] = time.perf_counter() - t0
@@ -136,6 +147,7 @@ def reproduce(
         "workers": workers,
         "executor": executor if isinstance(executor, str) else type(executor).__name__,
         "ground_truth": gt and {k: gt[k] for k in ("optimum", "command", "grid_shape") if k in gt},
+        "ground_truth_note": gt_note,
         "resimulation": resim,
         "wall_time_s": times,
         "figures": figs,

@@ -131,7 +131,7 @@ def write_html(
         f"<p>Ground truth (dense search, <code>{html.escape(gt.get('command', ''))}</code>): "
         f"{_fmt(gt['optimum'])}.</p>"
         if gt
-        else "<p>No ground truth cached: run <code>python benchmarks/ground_truth.py</code>.</p>"
+        else f"<p>No regret: {html.escape(meta.get('ground_truth_note') or 'no ground truth cached; run python benchmarks/ground_truth.py')}.</p>"
     )
     figs = "".join(
         f'<figure><img src="{html.escape(f)}" style="max-width:100%"><figcaption>{html.escape(f)}</figcaption></figure>'
