@@ -83,7 +83,7 @@ def test_summary_agrees_with_the_store(full_run):
             # --quick windows are shorter than the ground truth's: J is another integral there
             assert s["regret"] is None
     meta = json.loads((out / "meta.json").read_text())
-    assert "no regret" in meta["ground_truth_note"] or meta["ground_truth"] is None
+    assert "no regret reported" in meta["ground_truth_note"]  # the repo caches a ground truth
     table = json.loads((out / "table5.json").read_text())
     assert [r["batch_size"] for r in table] == [1, 3]
     assert table[1]["total_paper_usd"] == 49200

@@ -2,14 +2,23 @@
 
 from __future__ import annotations
 
+import contextlib
 import shlex
 import sys
+from collections.abc import Callable, Iterator
+from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import typer
 
 from . import app
 from ._common import user_errors
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+    from ..reproduce.study import StudyProgress
 
 #: What each worker imports and builds while the main process imports its own modules.
 WARM_UP = (
@@ -76,68 +85,13 @@ def reproduce(
         if executor == "process":
             for _ in range(workers or available_cores()):
                 pool.submit(warm_up, *WARM_UP)
-        summary = _run(
-            pool,
-            sizes,
-            seed,
-            out,
-            workers,
-            executor,
-            resume,
-            quick,
-            ground_truth,
-            failures,
-            console,
-        )
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-    _print_summary(summary, out, console)
-
-
-def _run(pool, sizes, seed, out, workers, executor, resume, quick, ground_truth, failures, console):  # noqa: ANN001, ANN202, PLR0913
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from ..reproduce import StudySettings
-    from ..reproduce import reproduce as run
-
-    with user_errors():
-        from dataclasses import replace
+        from ..reproduce import StudySettings
+        from ..reproduce import reproduce as run
 
         settings = StudySettings.quick(seed) if quick else StudySettings(seed=seed)
         settings = replace(settings, failures=failures)
-        with Progress(
-            TextColumn("[bold]{task.description}"),
-            BarColumn(),
-            TextColumn("iteration {task.completed}/{task.total}"),
-            TextColumn("{task.fields[flight]}"),
-            TextColumn("windows {task.fields[windows]}"),
-            TextColumn("best J {task.fields[best]}"),
-            TimeElapsedColumn(),
-            console=console,
-        ) as progress:
-            tasks = {
-                b: progress.add_task(
-                    f"batch size {b}",
-                    total=settings.max_iterations,
-                    flight="",
-                    windows=0,
-                    best="-",
-                )
-                for b in sizes
-            }
-
-            def on_progress(st) -> None:  # noqa: ANN001 - StudyProgress
-                with st.lock:
-                    flight = "done" if st.done else f"{st.in_flight} designs in flight"
-                    progress.update(
-                        tasks[st.batch_size],
-                        completed=min(st.iteration, settings.max_iterations),
-                        flight=f"{flight}, {st.failures} failed",
-                        windows=st.windows,
-                        best="-" if st.best is None else f"{st.best:.4g}",
-                    )
-
-            return run(
+        with user_errors(), _progress_bars(console, sizes, settings.max_iterations) as progress:
+            summary = run(
                 out,
                 batch_sizes=sizes,
                 settings=settings,
@@ -145,12 +99,53 @@ def _run(pool, sizes, seed, out, workers, executor, resume, quick, ground_truth,
                 executor=pool,
                 resume=resume,
                 ground_truth=ground_truth,
-                progress=on_progress,
+                progress=progress,
                 command="codesign-bo " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
             )
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    _print_summary(summary, out, console)
 
 
-def _print_summary(summary, out, console) -> None:  # noqa: ANN001
+@contextlib.contextmanager
+def _progress_bars(
+    console: Console, sizes: list[int], max_iterations: int
+) -> Iterator[Callable[[StudyProgress], None]]:
+    """One rich progress bar per study; yields the callback that updates them."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("iteration {task.completed}/{task.total}"),
+        TextColumn("{task.fields[flight]}"),
+        TextColumn("windows {task.fields[windows]}"),
+        TextColumn("best J {task.fields[best]}"),
+        TimeElapsedColumn(),
+        console=console,
+    ) as bars:
+        tasks = {
+            b: bars.add_task(
+                f"batch size {b}", total=max_iterations, flight="", windows=0, best="-"
+            )
+            for b in sizes
+        }
+
+        def update(st: StudyProgress) -> None:
+            with st.lock:
+                flight = "done" if st.done else f"{st.in_flight} designs in flight"
+                bars.update(
+                    tasks[st.batch_size],
+                    completed=min(st.iteration, max_iterations),
+                    flight=f"{flight}, {st.failures} failed",
+                    windows=st.windows,
+                    best="-" if st.best is None else f"{st.best:.4g}",
+                )
+
+        yield update
+
+
+def _print_summary(summary: dict[str, dict[str, Any]], out: Path, console: Console) -> None:
     for key, s in summary.items():
         d = s["best_design"] or {}
         regret = "-" if s["regret"] is None else f"{s['regret']:.4g}"

@@ -84,9 +84,8 @@ def reproduce(
             )
         ]
         # Fig. 7 and Figs. 8-10 from the largest batch size that found something
-        chosen = next(
-            (b for b in sorted(results, reverse=True) if initial_and_final(results[b])), None
-        )
+        ends = {b: initial_and_final(r) for b, r in results.items()}
+        chosen = next((b for b in sorted(results, reverse=True) if ends[b]), None)
         resim_job = None
         if chosen is not None:
             r = results[chosen]
@@ -105,7 +104,7 @@ def reproduce(
                     out / "fig7_inner_loop.png",
                 )
             )
-            before, after = initial_and_final(r)
+            before, after = ends[chosen]
             first = next(h for h in r.history if h["id"] == before["id"])
             before["theta_sp"] = (
                 first["windows"][0]["control"]["theta_sp"]

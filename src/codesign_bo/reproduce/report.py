@@ -29,14 +29,12 @@ def load_ground_truth(path: str | Path | None = None) -> dict[str, Any] | None:
 def summarize(
     results: Mapping[int, CoDesignResult],
     ground_truth: Mapping[str, Any] | None,
-    extra_times: Mapping[int, Mapping[str, float]] | None = None,
 ) -> dict[str, dict[str, Any]]:
     """``summary.json``: one object per batch size (key: the batch size as a string)."""
     out: dict[str, dict[str, Any]] = {}
     gt = ground_truth["optimum"]["J"] if ground_truth else None
     for b, r in sorted(results.items()):
         times = dict(r.wall_time_s) if isinstance(r.wall_time_s, Mapping) else {}
-        times.update((extra_times or {}).get(b, {}))
         windows = sum(len(h.get("windows") or []) for h in r.history)
         out[str(b)] = {
             "batch_size": b,

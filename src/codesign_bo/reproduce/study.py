@@ -93,14 +93,12 @@ class StudyProgress:
 
     batch_size: int
     iteration: int = 0
-    max_iterations: int = 0
     in_flight: int = 0
     evaluations: int = 0
     failures: int = 0
     windows: int = 0
     best: float | None = None
     done: bool = False
-    message: str = ""
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
 
@@ -110,7 +108,6 @@ def build_study(
     *,
     executor: Executor | str,
     store: str | Path,
-    workers: int | None = None,
 ) -> NestedCoDesign:
     """The :class:`NestedCoDesign` of one batch size on the BAT."""
     from ..plants.bat import BATPlant  # casadi: imported only when a study is built
@@ -121,7 +118,6 @@ def build_study(
         batch_size=batch_size,
         schedule=s.schedule(),
         executor=executor,
-        workers=workers,
         store=store,
         run_name=run_name(batch_size),
         seed=s.seed,
@@ -181,18 +177,14 @@ def run_studies(
     except OSError as exc:
         raise InvalidInputError("out", f"cannot create {str(out)!r}: {exc.strerror}") from None
     store = out / STORE_NAME
-    t0 = time.perf_counter()
-    states = {b: StudyProgress(b, max_iterations=settings.max_iterations) for b in sizes}
-    studies = {b: build_study(b, settings, executor="serial", store=store) for b in sizes}
     if not resume:
         _refuse_existing(store, [run_name(b) for b in sizes])
+    states = {b: StudyProgress(b) for b in sizes}
     own_pool = isinstance(executor, str)
     pool = make_executor(executor, workers, address) if own_pool else executor  # type: ignore[arg-type]
     times: dict[str, float] = {}
     try:
-        times["start_workers_s"] = time.perf_counter() - t0
-        for study in studies.values():
-            study.executor = pool
+        studies = {b: build_study(b, settings, executor=pool, store=store) for b in sizes}
 
         def one(b: int) -> CoDesignResult:
             st = states[b]
@@ -222,14 +214,13 @@ def run_studies(
                     resume=resume,
                     callbacks=Callbacks(on_batch=on_batch, on_evaluation=on_evaluation),
                 )
-            finally:
+            except BaseException:
                 with st.lock:
                     st.done = True
                 changed()
+                raise
             with st.lock:
-                st.message = result.stop_reason
-                st.iteration = result.iterations
-                st.best = result.best_cost
+                st.done, st.iteration, st.best = True, result.iterations, result.best_cost
             changed()
             return result
 
