@@ -166,28 +166,26 @@ class CostParameters:
 TABLE4 = CostParameters()
 
 
-def _check_batch_size(batch_size: Any) -> int:
+def _check_count(field: str, value: Any, lo: int) -> int:
+    """An integer (or integral float) ``>= lo``, or an error naming ``field``."""
     if (
-        isinstance(batch_size, bool)
-        or not isinstance(batch_size, int | float)
-        or not math.isfinite(batch_size)
-        or batch_size != int(batch_size)
-        or batch_size < 1
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not math.isfinite(value)
+        or value != int(value)
+        or value < lo
     ):
-        raise InvalidInputError("batch_size", f"must be an integer >= 1, got {batch_size!r}")
-    return int(batch_size)
+        kind = f"an integer >= {lo}" if lo else "a non-negative integer"
+        raise InvalidInputError(field, f"must be {kind}, got {value!r}")
+    return int(value)
+
+
+def _check_batch_size(batch_size: Any) -> int:
+    return _check_count("batch_size", batch_size, 1)
 
 
 def _check_iterations(iterations: Any) -> int:
-    if (
-        isinstance(iterations, bool)
-        or not isinstance(iterations, int | float)
-        or not math.isfinite(iterations)
-        or iterations != int(iterations)
-        or iterations < 0
-    ):
-        raise InvalidInputError("iterations", f"must be a non-negative integer, got {iterations!r}")
-    return int(iterations)
+    return _check_count("iterations", iterations, 0)
 
 
 def c_3d(batch_size: int, params: CostParameters = TABLE4) -> float:

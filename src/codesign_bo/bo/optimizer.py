@@ -249,21 +249,30 @@ class BatchBayesianOptimizer:
         e = min(done, key=lambda e: (e.cost, e.id))
         return dict(e.design), float(e.cost)  # type: ignore[arg-type]
 
-    def best_per_iteration(self) -> list[float]:
-        """Best cost up to each finished iteration (the sequence Eq. 24 is applied to).
+    def _finished_iterations(self) -> list[list[float]]:
+        """The costs measured in each finished iteration, up to the first unfinished one.
 
-        An iteration is finished when none of its designs is pending; the list covers the
-        finished iterations from the first one with a result up to the first unfinished one.
+        An iteration is finished when none of its designs is pending; an iteration whose
+        evaluations all failed has an empty list.
         """
-        out: list[float] = []
-        best = math.inf
+        out: list[list[float]] = []
         for it in range(self.iteration):
             evs = [e for e in self._evals if e.iteration == it]
             if any(e.status == "pending" for e in evs):
                 break
-            for e in evs:
-                if e.status == "complete":
-                    best = min(best, float(e.cost))  # type: ignore[arg-type]
+            out.append([float(e.cost) for e in evs if e.status == "complete"])  # type: ignore[arg-type]
+        return out
+
+    def best_per_iteration(self) -> list[float]:
+        """Best cost up to each finished iteration (the sequence Eq. 24 is applied to).
+
+        The list covers the finished iterations from the first one with a result up to the
+        first unfinished one.
+        """
+        out: list[float] = []
+        best = math.inf
+        for costs in self._finished_iterations():
+            best = min([best, *costs])
             if math.isfinite(best):
                 out.append(best)
         return out
@@ -276,25 +285,24 @@ class BatchBayesianOptimizer:
         evidence of convergence nor a break in it (the iteration budget still counts it).
         """
         n_eval = sum(e.status != "pending" for e in self._evals)
+        finished = self._finished_iterations()
         seq: list[float] = []
-        best = math.inf
-        finished = 0
-        for it in range(self.iteration):
-            evs = [e for e in self._evals if e.iteration == it]
-            if any(e.status == "pending" for e in evs):
-                break
-            finished += 1
-            done = [float(e.cost) for e in evs if e.status == "complete"]  # type: ignore[arg-type]
-            if done:
-                best = min(best, *done)
-                seq.append(best)
+        for costs in finished:
+            if costs:
+                seq.append(min([*seq[-1:], *costs]))
         status = self.convergence.check(seq, n_evaluations=n_eval)
-        if not status.stop and self.convergence.max_iterations is not None:
-            if finished >= self.convergence.max_iterations:
-                return StopStatus(
-                    True, False, f"iteration budget of {self.convergence.max_iterations} reached"
-                )
+        budget = self.convergence.max_iterations
+        if not status.stop and budget is not None and len(finished) >= budget:
+            return StopStatus(True, False, f"iteration budget of {budget} reached")
         return status
+
+    def _check_ask(
+        self, n: int | None, pending: Sequence[Mapping[str, float]] | None
+    ) -> list[dict[str, float]]:
+        """Validate ``ask``'s arguments; returns the extra pending designs, validated."""
+        if n is not None and (isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1):
+            raise InvalidInputError("n", f"must be None or an integer >= 1, got {n!r}")
+        return [self.space.validate(p, field="pending") for p in (pending or [])]
 
     # ------------------------------------------------------------------ ask
     def ask(
@@ -308,9 +316,7 @@ class BatchBayesianOptimizer:
         told, plus any extra ``pending`` designs given here (for instance being evaluated
         elsewhere), are penalization centers.  Asked designs stay pending until told.
         """
-        if n is not None and (isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1):
-            raise InvalidInputError("n", f"must be None or an integer >= 1, got {n!r}")
-        extra = [self.space.validate(p, field="pending") for p in (pending or [])]
+        extra = self._check_ask(n, pending)
         # torch's random state and thread setting are process-wide: optimizers asked from
         # several threads (one study per thread) take turns, so each batch depends only on
         # its own optimizer's history.
@@ -363,9 +369,7 @@ class BatchBayesianOptimizer:
         This keeps the fitting off the calling process, so several optimizers (or a user's
         own loop) can share a pool or a cluster.
         """
-        if n is not None and (isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1):
-            raise InvalidInputError("n", f"must be None or an integer >= 1, got {n!r}")
-        extra = [self.space.validate(p, field="pending") for p in (pending or [])]
+        extra = self._check_ask(n, pending)
         designs, record = executor.submit(_remote_ask, self.state_dict(), n, extra).result()
         known = {f.name for f in fields(BatchRecord)}
         rec = BatchRecord(**{k: v for k, v in record.items() if k in known})

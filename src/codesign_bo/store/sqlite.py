@@ -489,12 +489,9 @@ class Store:
         control_text = (
             None if control_best is None else _json.dumps(control_best, field="control_best")
         )
-        result_text = (
-            None if result is None else _json.dumps(result, field="result", allow_nan=True)
+        result_text, wall, ts, window_rows = self._finish_args(
+            result, wall_time_s, finished_at, windows
         )
-        wall = _wall_time(wall_time_s)
-        ts = _timestamp(finished_at, "finished_at")
-        window_rows = self._window_rows(windows or ())
         with self._write() as conn:
             state, row = self._locked_state(conn, evaluation_id)
             if state is EvaluationState.COMPLETE:
@@ -525,6 +522,24 @@ class Store:
                 (cost, control_text, result_text, ts, wall, evaluation_id),
             )
 
+    def _finish_args(
+        self,
+        result: Any,
+        wall_time_s: float | None,
+        finished_at: datetime | str | None,
+        windows: Iterable[Window | Mapping[str, Any]] | None,
+    ) -> tuple[str | None, float | None, str, list[tuple]]:
+        """The validated columns :meth:`complete` and :meth:`fail` both write."""
+        result_text = (
+            None if result is None else _json.dumps(result, field="result", allow_nan=True)
+        )
+        return (
+            result_text,
+            _wall_time(wall_time_s),
+            _timestamp(finished_at, "finished_at"),
+            self._window_rows(windows or ()),
+        )
+
     def fail(
         self,
         evaluation_id: int,
@@ -544,12 +559,9 @@ class Store:
         evaluation_id = _index(evaluation_id, "evaluation_id")
         if not isinstance(reason, str) or not reason.strip():
             raise InvalidInputError("reason", f"a failure needs a non-empty reason, got {reason!r}")
-        result_text = (
-            None if result is None else _json.dumps(result, field="result", allow_nan=True)
+        result_text, wall, ts, window_rows = self._finish_args(
+            result, wall_time_s, finished_at, windows
         )
-        wall = _wall_time(wall_time_s)
-        ts = _timestamp(finished_at, "finished_at")
-        window_rows = self._window_rows(windows or ())
         with self._write() as conn:
             state, row = self._locked_state(conn, evaluation_id)
             if state is EvaluationState.FAILED:

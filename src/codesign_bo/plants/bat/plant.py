@@ -150,28 +150,25 @@ class BATSession:
         holds it; with ``setpoint_rate=None`` the new set-point applies at once.
         """
         start = self._theta if self._theta is not None else theta
-        steps: list[tuple[float, int]] = []  # (theta, samples)
+        segments: list[tuple[float, int]] = []  # (theta, samples), the last one holds theta
+        used = 0
         if self.setpoint_rate is not None and abs(theta - start) > 1e-12:
-            per_stair = self.setpoint_rate * _STAIR_S
-            n_stairs = math.ceil(abs(theta - start) / per_stair)
+            n_stairs = math.ceil(abs(theta - start) / (self.setpoint_rate * _STAIR_S))
             stair_n = max(1, int(round(_STAIR_S / SAMPLE_DT)))
             for i in range(1, n_stairs + 1):
-                frac = min(1.0, i / n_stairs)
-                steps.append((start + frac * (theta - start), stair_n))
-        used = 0
-        segments: list[tuple[float, int]] = []
-        for th, k in steps:
-            k = min(k, n - used)
-            if k <= 0:
-                break
-            segments.append((th, k))
-            used += k
+                k = min(stair_n, n - used)
+                if k <= 0:
+                    break
+                segments.append((start + min(1.0, i / n_stairs) * (theta - start), k))
+                used += k
         if used < n:
             segments.append((theta, n - used))
+        # the design is validated once; the stairs differ only in theta_sp (entry 2 of p)
+        p = parameter_vector(self.design, theta, k_long=self._flow, k_lat=self._flow)
         chunks = []
         x, t = self._x, self._t
         for th, k in segments:
-            p = parameter_vector(self.design, th, k_long=self._flow, k_lat=self._flow)
+            p[2] = math.radians(th)
             c = advance(x, t, p, k)
             chunks.append((th, c))
             x, t = c.x[:, -1], t + k * SAMPLE_DT
