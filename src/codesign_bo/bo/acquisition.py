@@ -4,14 +4,22 @@ The engine uses BoTorch's :class:`~botorch.acquisition.analytic.LogExpectedImpro
 numerically stable logarithm of the closed form of Eq. 14, so that improvement probabilities far
 below machine precision still have a useful gradient.  :func:`expected_improvement` is the plain
 closed form, kept as the reference the tests compare against.
+
+:func:`log_expected_improvement` returns BoTorch's class with one change: the posterior
+marginals come from :class:`~codesign_bo.bo.surrogate.GPPredictor` (the same numbers as
+``model.posterior``, several times faster), since the acquisition optimizer evaluates it
+hundreds of times per batch.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import torch
 from botorch.acquisition.analytic import LogExpectedImprovement
 from botorch.models.model import Model
 from scipy.stats import norm
+
+from .surrogate import GPPredictor
 
 __all__ = ["expected_improvement", "log_expected_improvement"]
 
@@ -34,6 +42,32 @@ def expected_improvement(mu: np.ndarray, sigma: np.ndarray, best: float) -> np.n
     return np.where(sigma > 0, ei, np.maximum(gap, 0.0))
 
 
+class _PredictorLogEI(LogExpectedImprovement):
+    """BoTorch's log EI with the posterior marginals of a :class:`GPPredictor`."""
+
+    def __init__(self, model: Model, best_f: float) -> None:
+        super().__init__(model=model, best_f=best_f, maximize=True)
+        self.predictor = GPPredictor(model)
+
+    def _mean_and_sigma(
+        self, X: torch.Tensor, compute_sigma: bool = True, min_var: float = 1e-12
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        mean, var = self.predictor(X.squeeze(-2))  # b x 1 x d -> b
+        if not compute_sigma:
+            return mean.unsqueeze(-1), None
+        return mean.unsqueeze(-1), var.clamp_min(min_var).sqrt().unsqueeze(-1)
+
+
 def log_expected_improvement(model: Model, best_f: float) -> LogExpectedImprovement:
-    """log EI (Eq. 14) of a model of R, improving on ``best_f`` = R(p)^max (maximization)."""
-    return LogExpectedImprovement(model=model, best_f=best_f, maximize=True)
+    """log EI (Eq. 14) of a model of R, improving on ``best_f`` = R(p)^max (maximization).
+
+    >>> import torch
+    >>> from codesign_bo.bo.surrogate import fit_gp
+    >>> X = torch.tensor([[0.1], [0.5], [0.9]], dtype=torch.float64)
+    >>> gp = fit_gp(X, torch.sin(6 * X).squeeze(-1))
+    >>> Z = torch.rand(5, 1, 1, dtype=torch.float64)
+    >>> plain = LogExpectedImprovement(gp, best_f=0.5)(Z)
+    >>> bool(torch.allclose(log_expected_improvement(gp, best_f=0.5)(Z), plain))
+    True
+    """
+    return _PredictorLogEI(model, best_f)

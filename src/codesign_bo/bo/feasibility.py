@@ -29,7 +29,7 @@ from botorch.acquisition import AcquisitionFunction
 from botorch.models.model import Model
 from torch import Tensor
 
-from .surrogate import Kernel, fit_gp
+from .surrogate import GPPredictor, Kernel, fit_gp
 
 __all__ = ["FeasibilityWeighted", "feasibility_probability", "fit_feasibility"]
 
@@ -40,18 +40,14 @@ def fit_feasibility(X: Tensor, feasible: Tensor, kernel: Kernel = "se") -> Model
     return fit_gp(X.to(torch.float64), y, kernel=kernel)
 
 
-def log_feasibility(model: Model, X: Tensor) -> Tensor:
-    """``log P(feasible)`` at ``X`` (``... x q x d`` with ``q = 1``, or ``n x d``)."""
-    post = model.posterior(X)
-    mu = post.mean.squeeze(-1)
-    sigma = post.variance.clamp_min(1e-12).sqrt().squeeze(-1)
-    z = mu / sigma
-    if z.dim() > 1 and X.dim() == 3:
-        z = z.squeeze(-1)
-    return torch.special.log_ndtr(z)
+def log_feasibility(model: Model | GPPredictor, X: Tensor) -> Tensor:
+    """``log P(feasible)`` at ``X``: ``n x d`` points give ``n`` values, ``b x 1 x d`` give ``b``."""
+    predict = model if isinstance(model, GPPredictor) else GPPredictor(model)
+    mu, var = predict(X.squeeze(-2) if X.dim() == 3 else X)
+    return torch.special.log_ndtr(mu / var.clamp_min(1e-12).sqrt())
 
 
-def feasibility_probability(model: Model, X: Tensor) -> Tensor:
+def feasibility_probability(model: Model | GPPredictor, X: Tensor) -> Tensor:
     """``P(feasible)`` at the points ``X`` (``n x d``)."""
     with torch.no_grad():
         return log_feasibility(model, X).exp()
@@ -64,6 +60,7 @@ class FeasibilityWeighted(AcquisitionFunction):
         super().__init__(model=base.model)
         self.base = base
         self.feasibility = feasibility
+        self.predictor = GPPredictor(feasibility)
 
     def forward(self, X: Tensor) -> Tensor:
-        return self.base(X) + log_feasibility(self.feasibility, X)
+        return self.base(X) + log_feasibility(self.predictor, X)

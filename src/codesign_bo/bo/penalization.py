@@ -22,17 +22,21 @@ All distances, gradients, means and deviations are in the unit cube and in the u
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 from botorch.acquisition import AcquisitionFunction
+from botorch.models import SingleTaskGP
 from botorch.models.model import Model
+from botorch.models.transforms import Standardize
 from scipy.optimize import minimize
 from scipy.special import erfc
 from torch import Tensor
 
 from .._sobol import sobol_draw, sobol_engine
+from .surrogate import GPPredictor
 
 __all__ = [
     "LipschitzEstimate",
@@ -75,17 +79,30 @@ def estimate_max(R: Tensor) -> float:
     return float(R.max())
 
 
-def posterior_mean_gradient_norm(model: Model, X: Tensor, create_graph: bool = False) -> Tensor:
-    """``||grad mu(p)||`` at each row of ``X`` (``n x d``), by autograd on the posterior mean."""
+def _mean_function(model: Model) -> Callable[[Tensor], Tensor]:
+    """``X (n x d) -> mu (n)``: a :class:`GPPredictor` for our GPs, else ``model.posterior``."""
+    if isinstance(model, SingleTaskGP) and isinstance(
+        getattr(model, "outcome_transform", None), Standardize
+    ):
+        return GPPredictor(model).mean
+    return lambda X: model.posterior(X.unsqueeze(-2)).mean.reshape(X.shape[:-1])
+
+
+def _gradient_norm(mean: Callable[[Tensor], Tensor], X: Tensor, create_graph: bool) -> Tensor:
     if not X.requires_grad:
         X = X.detach().clone().requires_grad_(True)
-    mean = model.posterior(X.unsqueeze(-2)).mean.sum()
-    if not mean.requires_grad:  # a mean that does not depend on the inputs
+    total = mean(X).sum()
+    if not total.requires_grad:  # a mean that does not depend on the inputs
         return torch.zeros(X.shape[:-1], dtype=X.dtype)
     (grad,) = torch.autograd.grad(
-        mean, X, create_graph=create_graph, allow_unused=True, materialize_grads=True
+        total, X, create_graph=create_graph, allow_unused=True, materialize_grads=True
     )
     return grad.norm(dim=-1)
+
+
+def posterior_mean_gradient_norm(model: Model, X: Tensor, create_graph: bool = False) -> Tensor:
+    """``||grad mu(p)||`` at each row of ``X`` (``n x d``), by autograd on the posterior mean."""
+    return _gradient_norm(_mean_function(model), X, create_graph)
 
 
 @dataclass(frozen=True)
@@ -119,8 +136,9 @@ def estimate_lipschitz(
     d = X_data.shape[-1]
     n = n_samples if n_samples is not None else min(1000 * d, 8192)
     cand = torch.cat([sobol(d, n, seed), X_data.to(torch.float64)], dim=0)
+    mean = _mean_function(model)
     with torch.enable_grad():
-        norms = posterior_mean_gradient_norm(model, cand).detach()
+        norms = _gradient_norm(mean, cand, False).detach()
     raw_max = float(norms.max())
     best_x = cand[int(norms.argmax())].clone()
     best = raw_max
@@ -133,7 +151,7 @@ def estimate_lipschitz(
     def neg_sq(x: np.ndarray) -> tuple[float, np.ndarray]:
         xt = torch.tensor(x, dtype=torch.float64).reshape(k, d).requires_grad_(True)
         with torch.enable_grad():
-            g = posterior_mean_gradient_norm(model, xt, create_graph=True)
+            g = _gradient_norm(mean, xt, True)
             val = g.pow(2).sum()
             if not val.requires_grad:
                 return -float(val), np.zeros(k * d)
@@ -143,7 +161,7 @@ def estimate_lipschitz(
     def neg_sq_value(x: np.ndarray) -> float:
         xt = torch.tensor(x, dtype=torch.float64).reshape(k, d)
         with torch.enable_grad():
-            return -float(posterior_mean_gradient_norm(model, xt).detach().pow(2).sum())
+            return -float(_gradient_norm(mean, xt, False).detach().pow(2).sum())
 
     x0 = cand[top].reshape(-1).numpy()
     try:  # exact gradient by double backward where the kernel supports it
@@ -163,7 +181,7 @@ def estimate_lipschitz(
     )
     xr = torch.tensor(res.x, dtype=torch.float64).reshape(k, d)
     with torch.enable_grad():
-        refined = posterior_mean_gradient_norm(model, xr).detach()
+        refined = _gradient_norm(mean, xr, False).detach()
     i = int(refined.argmax())
     val = float(refined[i])
     if math.isfinite(val) and val > best:

@@ -29,10 +29,12 @@ from gpytorch.constraints import GreaterThan
 from gpytorch.kernels import ScaleKernel
 from gpytorch.likelihoods import GaussianLikelihood
 from gpytorch.mlls import ExactMarginalLogLikelihood
+from linear_operator.utils.cholesky import psd_safe_cholesky
 
 from ..errors import InvalidInputError
 
 __all__ = [
+    "GPPredictor",
     "Kernel",
     "NOISE_FREE_VARIANCE",
     "fit_gp",
@@ -138,3 +140,64 @@ def log_marginal_likelihood(model: SingleTaskGP) -> float:
     finally:
         model.eval()
     return value
+
+
+class GPPredictor:
+    """The posterior mean and variance of Eq. 10 and 11 of a fitted :func:`fit_gp` model, fast.
+
+    ``mu(p) = m + k(p, P) (K + s_n^2 I)^-1 (y - m)`` and
+    ``sigma^2(p) = k(p, p) - k(p, P) (K + s_n^2 I)^-1 k(P, p)``, in standardized units, then
+    back in the units of R through the model's :class:`~botorch.models.transforms.Standardize`.
+
+    This is what ``model.posterior(X)`` returns for the marginals (the tests check agreement to
+    rounding), with the Cholesky factor and ``(K + s_n^2 I)^-1 (y - m)`` computed once, and the
+    kernel evaluated by the model's own GPyTorch kernel.  It exists for speed: an acquisition
+    optimizer asks for a handful of marginals hundreds of times per batch, and for the small
+    data sets of co-design GPyTorch's per-call overhead (about 2 ms) is most of the cost of a
+    batch.  Differentiable in ``X`` (twice, for the SE kernel).
+
+    >>> import torch
+    >>> X = torch.tensor([[0.1], [0.5], [0.9]], dtype=torch.float64)
+    >>> gp = fit_gp(X, torch.sin(6 * X).squeeze(-1))
+    >>> mean, var = GPPredictor(gp)(X)
+    >>> bool(torch.allclose(mean, gp.posterior(X).mean.squeeze(-1)))
+    True
+    """
+
+    def __init__(self, model: SingleTaskGP) -> None:
+        if getattr(model, "input_transform", None) is not None:
+            raise InvalidInputError("model", "GPPredictor supports models without input transform")
+        self.kernel = model.covar_module
+        with torch.no_grad():
+            self.train_X = model.train_inputs[0].detach()
+            y = model.train_targets.detach()
+            self.constant = model.mean_module.constant.detach().reshape(())
+            noise = model.likelihood.noise.detach().reshape(-1)
+            K = self._k(self.train_X, self.train_X)
+            K = K + torch.diag_embed(noise.expand(K.shape[-1]))
+            self.chol = psd_safe_cholesky(K)
+            self.alpha = torch.cholesky_solve((y - self.constant).unsqueeze(-1), self.chol)
+            tf = model.outcome_transform
+            self.scale = tf.stdvs.detach().reshape(())
+            self.shift = tf.means.detach().reshape(())
+
+    def _k(self, a: torch.Tensor, b: torch.Tensor, diag: bool = False) -> torch.Tensor:
+        k = self.kernel.forward(a, b, diag=diag)
+        return k.to_dense() if hasattr(k, "to_dense") else k
+
+    def mean(self, X: torch.Tensor) -> torch.Tensor:
+        """Posterior mean of R at ``X`` (``... x d``), shape ``...``."""
+        flat = X.reshape(-1, X.shape[-1])
+        mu = self.constant + (self._k(flat, self.train_X) @ self.alpha).squeeze(-1)
+        return (mu * self.scale + self.shift).reshape(X.shape[:-1])
+
+    def __call__(self, X: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Posterior mean and variance of R at ``X`` (``... x d``), each of shape ``...``."""
+        flat = X.reshape(-1, X.shape[-1])
+        cross = self._k(flat, self.train_X)
+        mu = self.constant + (cross @ self.alpha).squeeze(-1)
+        v = torch.linalg.solve_triangular(self.chol, cross.mT, upper=False)
+        prior = self._k(flat, flat, diag=True).reshape(-1)
+        var = (prior - v.pow(2).sum(0)).clamp_min(0.0)
+        shape = X.shape[:-1]
+        return (mu * self.scale + self.shift).reshape(shape), (var * self.scale**2).reshape(shape)
