@@ -5,6 +5,8 @@ from __future__ import annotations
 import importlib.util
 import math
 import os
+import subprocess
+import sys
 from concurrent.futures import Future
 
 import pytest
@@ -113,6 +115,50 @@ def test_process_pool_context_manager_shuts_down():
         pass
     with pytest.raises(RuntimeError):
         ex.submit(pure, 1.0)
+
+
+_WORKER_MODULE = """
+import atexit, logging, pathlib, sys
+
+def task(folder):
+    print("unflushed output of a worker")  # a pipe: block-buffered, not yet written
+    log = logging.getLogger("plant")
+    log.addHandler(logging.FileHandler(pathlib.Path(folder) / "plant.log"))
+    log.warning("window 3 done")
+    atexit.register(lambda: (pathlib.Path(folder) / "atexit.txt").write_text("ran"))
+    return 42
+"""
+
+_MAIN_SCRIPT = """
+import sys
+from codesign_bo.execution import make_executor
+from worker_tasks import task
+
+if __name__ == "__main__":
+    with make_executor("process", workers=1, fast_exit=True) as ex:
+        print("result", ex.submit(task, sys.argv[1]).result(), flush=True)
+"""
+
+
+def test_process_workers_exit_without_losing_output(tmp_path):
+    # fast_exit: workers leave by os._exit after their exit handlers; what they printed, logged
+    # or registered to run at exit must still happen
+    (tmp_path / "worker_tasks.py").write_text(_WORKER_MODULE)
+    (tmp_path / "main.py").write_text(_MAIN_SCRIPT)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
+    done = subprocess.run(
+        [sys.executable, "main.py", str(tmp_path)],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "result 42" in done.stdout
+    assert "unflushed output of a worker" in done.stdout
+    assert (tmp_path / "plant.log").read_text().strip() == "window 3 done"
+    assert (tmp_path / "atexit.txt").read_text() == "ran"
 
 
 class _Fake:

@@ -161,10 +161,39 @@ class DaskExecutor(Executor):
                 self.cluster.close()
 
 
-def _limit_threads(n: int) -> None:
-    """Worker initializer: cap BLAS/OpenMP threads before torch or numpy is imported there."""
-    for var in _THREAD_VARS:
-        os.environ.setdefault(var, str(n))
+def _init_worker(n: int | None, fast_exit: bool) -> None:
+    """Worker initializer: cap BLAS/OpenMP threads (before torch or numpy is imported there);
+    with ``fast_exit``, end the worker by :func:`_quick_exit`."""
+    if n is not None:
+        for var in _THREAD_VARS:
+            os.environ.setdefault(var, str(n))
+    if fast_exit:
+        import atexit
+
+        atexit.register(_quick_exit)
+
+
+def _quick_exit() -> None:
+    """A pool worker's last exit handler: flush what it wrote, then leave without teardown.
+
+    When the pool shuts down, a worker's results are already sent (the result queue writes
+    synchronously), its standard streams flushed by multiprocessing, and the exit handlers
+    registered after this one have run; what is left is the interpreter tearing down torch,
+    CasADi and every module, about 0.5 s that the main process would wait for
+    (``benchmarks/reproduce.py``).  Logging is shut down first.  What is skipped is the
+    flushing of files a task left open and unflushed, so it is only for workers that run code
+    known not to do that (``make_executor(fast_exit=True)``, as ``codesign-bo reproduce`` does).
+    """
+    import sys
+
+    if "logging" in sys.modules:
+        sys.modules["logging"].shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (AttributeError, OSError, ValueError):
+            pass
+    os._exit(0)
 
 
 def _check_count(field: str, value: Any) -> int | None:
@@ -182,12 +211,15 @@ def make_executor(
     *,
     threads_per_worker: int | None = 1,
     start_method: Literal["spawn", "forkserver"] = "spawn",
+    fast_exit: bool = False,
 ) -> Executor:
     """Build the executor of ``kind`` (see the module docstring); use it as a context manager.
 
     ``workers`` defaults to one per available core (process pool and local Dask cluster; for
     ``"serial"`` it must be None or 1).  ``address`` is only for ``"dask"``.
     ``threads_per_worker`` caps BLAS/OpenMP threads in process-pool workers (None: no cap).
+    ``fast_exit`` lets process-pool workers skip the interpreter's teardown when the pool shuts
+    down (see :func:`_quick_exit`: only for tasks that leave no file open and unflushed).
     """
     if kind not in ("process", "serial", "dask"):
         raise InvalidInputError(
@@ -211,14 +243,11 @@ def make_executor(
                 "start_method",
                 f"must be 'spawn' or 'forkserver' (never fork), got {start_method!r}",
             )
-        init, initargs = (
-            (None, ()) if threads_per_worker is None else (_limit_threads, (threads_per_worker,))
-        )
         return ProcessPoolExecutor(
             max_workers=workers or available_cores(),
             mp_context=multiprocessing.get_context(start_method),
-            initializer=init,
-            initargs=initargs,
+            initializer=_init_worker,
+            initargs=(threads_per_worker, bool(fast_exit)),
         )
 
     try:

@@ -80,7 +80,7 @@ def reproduce(
             )
         # Start the workers first: they import torch and build the BAT model while this
         # process imports the rest.
-        pool = make_executor(executor, workers, address)  # type: ignore[arg-type]
+        pool = make_executor(executor, workers, address, fast_exit=True)  # type: ignore[arg-type]
     try:
         if executor == "process":
             for _ in range(workers or available_cores()):

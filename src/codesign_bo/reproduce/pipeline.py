@@ -63,7 +63,12 @@ def reproduce(
     out = Path(out_dir)
     t0 = time.perf_counter()
     own_pool = isinstance(executor, str)
-    pool = make_executor(executor, workers, address) if own_pool else executor  # type: ignore[arg-type]
+    # the pool runs only this package's code, which leaves no file open: workers may exit fast
+    pool = (
+        make_executor(executor, workers, address, fast_exit=True)  # type: ignore[arg-type]
+        if own_pool
+        else executor
+    )
     try:
         results, times = run_studies(
             batch_sizes, settings, out, executor=pool, resume=resume, progress=progress

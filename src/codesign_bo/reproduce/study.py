@@ -181,7 +181,12 @@ def run_studies(
         _refuse_existing(store, [run_name(b) for b in sizes])
     states = {b: StudyProgress(b) for b in sizes}
     own_pool = isinstance(executor, str)
-    pool = make_executor(executor, workers, address) if own_pool else executor  # type: ignore[arg-type]
+    # the pool runs only this package's code, which leaves no file open: workers may exit fast
+    pool = (
+        make_executor(executor, workers, address, fast_exit=True)  # type: ignore[arg-type]
+        if own_pool
+        else executor
+    )
     times: dict[str, float] = {}
     try:
         studies = {b: build_study(b, settings, executor=pool, store=store) for b in sizes}
