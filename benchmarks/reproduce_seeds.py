@@ -83,7 +83,7 @@ def main() -> None:
     )
     print(f"ground truth J* = {j_star}")
     print(
-        "batch  iterations        experiments       failed   converged  regret (median, max)   priced $ (median)"
+        "batch  iterations                  experiments       failed   converged  regret (median, max)   priced $ (median)"
     )
     for b in (1, 3, 4):
         mine = [r for r in rows if r["batch_size"] == b]
@@ -94,11 +94,22 @@ def main() -> None:
         pc = np.array([r["priced_cost_usd"] for r in mine])
         conv = sum(r["converged"] for r in mine)
         print(
-            f"{b:>5}  {np.median(it):4.1f} [{it.min()}-{it.max()}]   {np.median(ev):5.1f} "
+            f"{b:>5}  {np.median(it):4.1f} [{it.min()}-{it.max()}] mean {it.mean():4.2f}   {np.median(ev):5.1f} "
             f"[{ev.min()}-{ev.max()}]   {np.median(fa):4.1f}   {conv}/{len(mine)}      "
             f"{np.median(rg) if rg.size else float('nan'):.3f}, {rg.max() if rg.size else float('nan'):.3f}"
             f"          {np.median(pc):8.0f}"
         )
+    # paired by seed (the studies of one seed share their two initial designs)
+    by = {(r["seed"], r["batch_size"]): r for r in rows}
+    seeds = sorted({r["seed"] for r in rows})
+    for b in (3, 4):
+        for key, what in (("iterations", "outer iterations"), ("priced_cost_usd", "priced cost")):
+            d = [by[s, b][key] - by[s, 1][key] for s in seeds]
+            print(
+                f"N={b} against N=1, {what}: lower in {sum(x < 0 for x in d)}, equal in "
+                f"{sum(x == 0 for x in d)}, higher in {sum(x > 0 for x in d)} of {len(d)} seeds"
+                f" (mean difference {np.mean(d):+.2f})"
+            )
     paper = economics.paper_table5()
     print(
         "paper (Table 5 implied): "

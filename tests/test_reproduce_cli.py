@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from codesign_bo.store import Store
@@ -84,6 +85,10 @@ def test_summary_agrees_with_the_store(full_run):
             assert s["regret"] is None
     meta = json.loads((out / "meta.json").read_text())
     assert "no regret reported" in meta["ground_truth_note"]  # the repo caches a ground truth
+    for run in ("before", "after"):  # Figs. 8-10's runs carry their statistics
+        stats = meta["resimulation"][run]
+        assert stats["success"] and 0 < stats["rms_heading_error_deg"] < 30
+        assert 0 < stats["rms_roll_error_deg"] < 10 and 0 < stats["mean_zenith_deg"] < 90
     table = json.loads((out / "table5.json").read_text())
     assert [r["batch_size"] for r in table] == [1, 3]
     assert table[1]["total_paper_usd"] == 49200
@@ -165,3 +170,24 @@ def test_out_that_is_a_file_is_a_clear_error(tmp_path):
     assert proc.returncode == 2
     assert "not a directory" in proc.stderr and "Traceback" not in proc.stderr
     assert target.read_text() == "x"
+
+
+def test_flight_statistics_closed_form():
+    # a sine of amplitude A has RMS A / sqrt(2); the settling period is left out
+    from types import SimpleNamespace
+
+    from codesign_bo.reproduce.figures import flight_statistics
+
+    t = np.linspace(0.0, 100.0, 100_001)
+    after = t >= 20.0
+    roll = np.where(after, 0.5 * np.sin(2 * np.pi * t), 50.0)
+    heading = np.where(after, 4.0 * np.cos(2 * np.pi * t), -50.0)
+    zenith = np.where(after, 23.0 + np.sin(2 * np.pi * t), 80.0)
+    res = SimpleNamespace(
+        t=t, success=True, states={"roll": roll, "heading_error": heading, "zenith": zenith}
+    )
+    stats = flight_statistics(res, settle_s=20.0)
+    assert stats["rms_roll_error_deg"] == pytest.approx(0.5 / np.sqrt(2), rel=1e-4)
+    assert stats["rms_heading_error_deg"] == pytest.approx(4.0 / np.sqrt(2), rel=1e-4)
+    assert stats["mean_zenith_deg"] == pytest.approx(23.0, abs=1e-4)
+    assert flight_statistics(SimpleNamespace(t=t, success=False, states={}), 20.0) == {}

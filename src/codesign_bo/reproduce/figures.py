@@ -197,6 +197,23 @@ def render_fig7(
     return fig7_inner_loop(trace, title, path)
 
 
+def flight_statistics(res: Any, settle_s: float) -> dict[str, float]:
+    """RMS roll and heading errors and mean zenith angle (deg) after the settling period."""
+    t = np.asarray(res.t)
+    m = t >= settle_s
+    if not res.success or not m.any():
+        return {}
+
+    def rms(key: str) -> float:
+        return float(np.sqrt(np.mean(np.asarray(res.states[key])[m] ** 2)))
+
+    return {
+        "rms_roll_error_deg": rms("roll"),
+        "rms_heading_error_deg": rms("heading_error"),
+        "mean_zenith_deg": float(np.mean(np.asarray(res.states["zenith"])[m])),
+    }
+
+
 def render_fig8_to_10(
     before: Mapping[str, Any],
     after: Mapping[str, Any],
@@ -206,7 +223,8 @@ def render_fig8_to_10(
 ) -> dict[str, Any]:
     """Worker task: simulate the initial and the final design independently, draw Figs. 8-10.
 
-    ``before``/``after`` hold ``design`` and ``theta_sp``; returns what was simulated.
+    ``before``/``after`` hold ``design`` and ``theta_sp``; returns what was simulated, with
+    the :func:`flight_statistics` of each run.
     """
     from ..plants.bat import simulate
 
@@ -226,12 +244,14 @@ def render_fig8_to_10(
             "cost": sims[0].cost,
             "success": sims[0].success,
             "message": sims[0].message,
+            **flight_statistics(sims[0], settle_s),
         },
         "after": {
             **after,
             "cost": sims[1].cost,
             "success": sims[1].success,
             "message": sims[1].message,
+            **flight_statistics(sims[1], settle_s),
         },
         "figures": [p.name for p in paths],
     }
