@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 from botorch.acquisition.analytic import LogExpectedImprovement
 from hypothesis import given, settings
@@ -21,6 +22,9 @@ def _data(seed: int, n: int, d: int):
     return X, R, Z
 
 
+# GPyTorch rounds negative variances (at the data of a noise-free GP) up to 1e-10 and warns;
+# GPPredictor clamps them at 0: the tolerances below cover the difference
+@pytest.mark.filterwarnings("ignore:Negative variance values detected")
 @settings(max_examples=12, deadline=None)
 @given(
     seed=st.integers(0, 10_000),
