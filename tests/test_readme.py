@@ -1,0 +1,40 @@
+"""README.md's Python examples run as written and do what the text says."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import pytest
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+
+
+def test_readme_has_the_two_api_examples():
+    assert len(BLOCKS) == 2
+    assert "BatchBayesianOptimizer" in BLOCKS[0] and "NestedCoDesign" in BLOCKS[1]
+
+
+def test_optimizer_example(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    ns: dict = {}
+    exec(compile(BLOCKS[0], "README.md", "exec"), ns)
+    design, value = ns["design"], ns["value"]
+    # the cost is (x1 - 1)^2 + (x2 - 2)^2; 2 initial designs and 4 batches of 4 get close to
+    # its minimum 0 at (1, 2)
+    assert len(ns["opt"].history) == 2 + 4 * 4
+    assert value == pytest.approx((design["x1"] - 1) ** 2 + (design["x2"] - 2) ** 2)
+    assert 0.0 <= value < 0.05
+
+
+def test_codesign_example(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    ns: dict = {}
+    exec(compile(BLOCKS[1], "README.md", "exec"), ns)
+    result = ns["result"]
+    assert (tmp_path / "runs" / "toy.sqlite").exists()  # the store the example names
+    assert math.isfinite(result.best_cost) and result.iterations <= 5
+    assert set(result.best_design) == set(ns["codesign"].plant_space.names)
+    assert str(result.best_cost) in capsys.readouterr().out
