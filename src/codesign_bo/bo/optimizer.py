@@ -159,6 +159,29 @@ class BatchBayesianOptimizer:
         Intra-op threads torch may use while a batch is chosen.  The GP systems here are tiny,
         so threads only add synchronization; on a loaded 2-core machine one thread made the
         inner loop ten times faster (``benchmarks/bo_synthetic.py`` measures the selection time).
+
+    Examples
+    --------
+    >>> from codesign_bo import Space
+    >>> opt = BatchBayesianOptimizer(Space({"x": (-2.0, 2.0, "m")}), batch_size=2, seed=0)
+    >>> cost = lambda d: (d["x"] - 0.5) ** 2
+    >>> first = opt.ask()                        # Algorithm 2, line 2: two Sobol designs
+    >>> opt.tell(first, [cost(d) for d in first])
+    >>> batch = opt.ask()                        # Algorithm 3: a penalized batch of two
+    >>> record = opt.batches[-1]                 # why these points: L, R_M and the radii
+    >>> record["kind"], len(record["radii"]), record["L"] > 0
+    ('penalized', 2, True)
+    >>> opt.tell(batch, [cost(d) for d in batch])
+    >>> design, value = opt.best                 # lowest cost so far
+    >>> value == min(cost(d) for d in first + batch)
+    True
+    >>> rebuilt = BatchBayesianOptimizer.from_state_dict(opt.state_dict())
+    >>> rebuilt.ask() == opt.ask()               # a stored optimizer continues exactly
+    True
+    >>> opt.tell([{"x": 3.0}], [1.0])            # a design outside the bounds: refused
+    Traceback (most recent call last):
+    ...
+    codesign_bo.errors.ParameterError: x: value 3.0 is above the upper bound 2.0
     """
 
     def __init__(
