@@ -98,3 +98,20 @@ def test_feasibility_probability_equals_the_label_posterior():
         post.mean.squeeze(-1) / post.variance.squeeze(-1).sqrt()
     )
     assert torch.allclose(feasibility_probability(model, Z), ref, rtol=1e-8, atol=1e-12)
+
+
+def test_other_models_go_through_their_own_posterior():
+    from botorch.models import SingleTaskGP
+    from botorch.models.transforms import Normalize
+
+    from codesign_bo import InvalidInputError
+
+    X, R, Z = _data(4, 8, 2)
+    model = SingleTaskGP(X * 10.0, R.unsqueeze(-1), input_transform=Normalize(d=2)).eval()
+    assert not GPPredictor.supports(model)
+    with pytest.raises(InvalidInputError, match="model"):
+        GPPredictor(model)
+    z = (10.0 * Z).unsqueeze(-2)
+    ours = log_expected_improvement(model, best_f=float(R.max()))
+    assert torch.allclose(ours(z), LogExpectedImprovement(model, best_f=float(R.max()))(z))
+    assert posterior_mean_gradient_norm(model, 10.0 * Z[:3]).shape == (3,)

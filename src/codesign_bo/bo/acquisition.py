@@ -61,6 +61,9 @@ class _PredictorLogEI(LogExpectedImprovement):
 def log_expected_improvement(model: Model, best_f: float) -> LogExpectedImprovement:
     """log EI (Eq. 14) of a model of R, improving on ``best_f`` = R(p)^max (maximization).
 
+    For the GPs of :func:`~codesign_bo.bo.surrogate.fit_gp` the posterior comes from a
+    :class:`~codesign_bo.bo.surrogate.GPPredictor`; any other BoTorch model is used as it is.
+
     >>> import torch
     >>> from codesign_bo.bo.surrogate import fit_gp
     >>> X = torch.tensor([[0.1], [0.5], [0.9]], dtype=torch.float64)
@@ -70,4 +73,6 @@ def log_expected_improvement(model: Model, best_f: float) -> LogExpectedImprovem
     >>> bool(torch.allclose(log_expected_improvement(gp, best_f=0.5)(Z), plain))
     True
     """
-    return _PredictorLogEI(model, best_f)
+    if GPPredictor.supports(model):
+        return _PredictorLogEI(model, best_f)
+    return LogExpectedImprovement(model=model, best_f=best_f, maximize=True)

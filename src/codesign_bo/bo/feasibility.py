@@ -42,8 +42,13 @@ def fit_feasibility(X: Tensor, feasible: Tensor, kernel: Kernel = "se") -> Model
 
 def log_feasibility(model: Model | GPPredictor, X: Tensor) -> Tensor:
     """``log P(feasible)`` at ``X``: ``n x d`` points give ``n`` values, ``b x 1 x d`` give ``b``."""
-    predict = model if isinstance(model, GPPredictor) else GPPredictor(model)
-    mu, var = predict(X.squeeze(-2) if X.dim() == 3 else X)
+    points = X.squeeze(-2) if X.dim() == 3 else X
+    if isinstance(model, GPPredictor) or GPPredictor.supports(model):
+        predict = model if isinstance(model, GPPredictor) else GPPredictor(model)
+        mu, var = predict(points)
+    else:
+        post = model.posterior(points)
+        mu, var = post.mean.squeeze(-1), post.variance.squeeze(-1)
     return torch.special.log_ndtr(mu / var.clamp_min(1e-12).sqrt())
 
 
@@ -60,7 +65,7 @@ class FeasibilityWeighted(AcquisitionFunction):
         super().__init__(model=base.model)
         self.base = base
         self.feasibility = feasibility
-        self.predictor = GPPredictor(feasibility)
+        self.predictor = GPPredictor(feasibility) if GPPredictor.supports(feasibility) else None
 
     def forward(self, X: Tensor) -> Tensor:
-        return self.base(X) + log_feasibility(self.predictor, X)
+        return self.base(X) + log_feasibility(self.predictor or self.feasibility, X)

@@ -28,9 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from botorch.acquisition import AcquisitionFunction
-from botorch.models import SingleTaskGP
 from botorch.models.model import Model
-from botorch.models.transforms import Standardize
 from scipy.optimize import minimize
 from scipy.special import erfc
 from torch import Tensor
@@ -81,9 +79,7 @@ def estimate_max(R: Tensor) -> float:
 
 def _mean_function(model: Model) -> Callable[[Tensor], Tensor]:
     """``X (n x d) -> mu (n)``: a :class:`GPPredictor` for our GPs, else ``model.posterior``."""
-    if isinstance(model, SingleTaskGP) and isinstance(
-        getattr(model, "outcome_transform", None), Standardize
-    ):
+    if GPPredictor.supports(model):
         return GPPredictor(model).mean
     return lambda X: model.posterior(X.unsqueeze(-2)).mean.reshape(X.shape[:-1])
 

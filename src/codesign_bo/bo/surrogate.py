@@ -164,9 +164,26 @@ class GPPredictor:
     True
     """
 
+    @staticmethod
+    def supports(model: object) -> bool:
+        """True for the models :func:`fit_gp` makes: an exact single-output ``SingleTaskGP``
+        with a :class:`~botorch.models.transforms.Standardize` outcome transform and no input
+        transform (other models go through ``model.posterior``)."""
+        return (
+            isinstance(model, SingleTaskGP)
+            and isinstance(getattr(model, "outcome_transform", None), Standardize)
+            and getattr(model, "input_transform", None) is None
+            and model.num_outputs == 1
+            and len(model.train_inputs[0].shape) == 2
+        )
+
     def __init__(self, model: SingleTaskGP) -> None:
-        if getattr(model, "input_transform", None) is not None:
-            raise InvalidInputError("model", "GPPredictor supports models without input transform")
+        if not self.supports(model):
+            raise InvalidInputError(
+                "model",
+                "GPPredictor needs a single-output SingleTaskGP with a Standardize outcome "
+                "transform and no input transform, as fit_gp makes",
+            )
         self.kernel = model.covar_module
         with torch.no_grad():
             self.train_X = model.train_inputs[0].detach()
