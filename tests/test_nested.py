@@ -3,6 +3,7 @@ failures, and resume after a process is killed mid-run."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import subprocess
@@ -96,6 +97,18 @@ def test_serial_and_process_executors_give_identical_results():
     process = small_codesign(executor="process", workers=2).run()
     assert _essence(serial.history) == _essence(process.history)
     assert serial.best_cost == process.best_cost
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("distributed") is None, reason="dask.distributed not installed"
+)
+def test_dask_cluster_gives_the_serial_result():
+    # a LocalCluster stands in for a cluster: the plant and the batch selection travel to
+    # Dask workers and the run is the same as in this process
+    serial = small_codesign().run()
+    dask = small_codesign(executor="dask", workers=2).run()
+    assert _essence(serial.history) == _essence(dask.history)
+    assert serial.best_cost == dask.best_cost
 
 
 def test_failed_evaluations_are_recorded_and_excluded(tmp_path):
