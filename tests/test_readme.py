@@ -1,4 +1,4 @@
-"""README.md's Python examples run as written and do what the text says."""
+"""The Python examples of README.md and docs/engine.md run as written and do what the text says."""
 
 from __future__ import annotations
 
@@ -38,3 +38,20 @@ def test_codesign_example(tmp_path, monkeypatch, capsys):
     assert math.isfinite(result.best_cost) and result.iterations <= 5
     assert set(result.best_design) == set(ns["codesign"].plant_space.names)
     assert str(result.best_cost) in capsys.readouterr().out
+
+
+def test_engine_guide_example(tmp_path, monkeypatch):
+    guide = README.parent / "docs" / "engine.md"
+    (block,) = re.findall(r"```python\n(.*?)```", guide.read_text(), flags=re.S)
+    monkeypatch.chdir(tmp_path)
+    ns: dict = {}
+    exec(compile(block, "docs/engine.md", "exec"), ns)
+    opt = ns["opt"]
+    status = opt.status()
+    # what the text says of this run: converged by Eq. 24 after 7 iterations, 20 evaluations,
+    # within 1e-4 of the minimum 0
+    assert status.converged and opt.iteration == 7 and len(opt.history) == 20
+    assert 0.0 <= opt.best[1] < 1e-4
+    record = ns["record"]
+    assert record["kind"] == "penalized" and len(record["radii"]) == 3
+    assert record["L"] >= record["L_floor"] > 0
