@@ -118,13 +118,19 @@ def test_process_pool_context_manager_shuts_down():
 
 
 _WORKER_MODULE = """
-import atexit, logging, pathlib, sys
+import atexit, logging, logging.handlers, pathlib, sys
 
 def task(folder):
     print("unflushed output of a worker")  # a pipe: block-buffered, not yet written
     log = logging.getLogger("plant")
     log.addHandler(logging.FileHandler(pathlib.Path(folder) / "plant.log"))
     log.warning("window 3 done")
+    # a buffered handler writes only when flushed or closed: at logging's shutdown
+    buffered = logging.handlers.MemoryHandler(
+        capacity=1000, target=logging.FileHandler(pathlib.Path(folder) / "buffered.log")
+    )
+    logging.getLogger("rig").addHandler(buffered)
+    logging.getLogger("rig").warning("tension ok")
     atexit.register(lambda: (pathlib.Path(folder) / "atexit.txt").write_text("ran"))
     return 42
 """
@@ -158,6 +164,7 @@ def test_process_workers_exit_without_losing_output(tmp_path):
     assert "result 42" in done.stdout
     assert "unflushed output of a worker" in done.stdout
     assert (tmp_path / "plant.log").read_text().strip() == "window 3 done"
+    assert (tmp_path / "buffered.log").read_text().strip() == "tension ok"
     assert (tmp_path / "atexit.txt").read_text() == "ran"
 
 

@@ -174,7 +174,7 @@ def _init_worker(n: int | None, fast_exit: bool) -> None:
 
 
 def _quick_exit() -> None:
-    """A pool worker's last exit handler: flush what it wrote, then leave without teardown.
+    """A pool worker's last exit handler: shut logging down, then leave without teardown.
 
     When the pool shuts down, a worker's results are already sent (the result queue writes
     synchronously), its standard streams flushed by multiprocessing, and the exit handlers
@@ -186,13 +186,8 @@ def _quick_exit() -> None:
     """
     import sys
 
-    if "logging" in sys.modules:
+    if "logging" in sys.modules:  # flushes and closes buffered handlers
         sys.modules["logging"].shutdown()
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (AttributeError, OSError, ValueError):
-            pass
     os._exit(0)
 
 

@@ -6,9 +6,9 @@ below machine precision still have a useful gradient.  :func:`expected_improveme
 closed form, kept as the reference the tests compare against.
 
 :func:`log_expected_improvement` returns BoTorch's class with one change: the posterior
-marginals come from :class:`~codesign_bo.bo.surrogate.GPPredictor` (the same numbers as
-``model.posterior``, several times faster), since the acquisition optimizer evaluates it
-hundreds of times per batch.
+marginals come from :func:`~codesign_bo.bo.surrogate.marginals`, which for our GPs is a
+:class:`~codesign_bo.bo.surrogate.GPPredictor` (the same numbers as ``model.posterior``,
+several times faster), since the acquisition optimizer evaluates it hundreds of times per batch.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from botorch.acquisition.analytic import LogExpectedImprovement
 from botorch.models.model import Model
 from scipy.stats import norm
 
-from .surrogate import GPPredictor
+from .surrogate import marginals
 
 __all__ = ["expected_improvement", "log_expected_improvement"]
 
@@ -42,12 +42,12 @@ def expected_improvement(mu: np.ndarray, sigma: np.ndarray, best: float) -> np.n
     return np.where(sigma > 0, ei, np.maximum(gap, 0.0))
 
 
-class _PredictorLogEI(LogExpectedImprovement):
-    """BoTorch's log EI with the posterior marginals of a :class:`GPPredictor`."""
+class _MarginalsLogEI(LogExpectedImprovement):
+    """BoTorch's log EI with the posterior marginals of :func:`~.surrogate.marginals`."""
 
     def __init__(self, model: Model, best_f: float) -> None:
         super().__init__(model=model, best_f=best_f, maximize=True)
-        self.predictor = GPPredictor(model)
+        self.predictor = marginals(model)
 
     def _mean_and_sigma(
         self, X: torch.Tensor, compute_sigma: bool = True, min_var: float = 1e-12
@@ -62,7 +62,8 @@ def log_expected_improvement(model: Model, best_f: float) -> LogExpectedImprovem
     """log EI (Eq. 14) of a model of R, improving on ``best_f`` = R(p)^max (maximization).
 
     For the GPs of :func:`~codesign_bo.bo.surrogate.fit_gp` the posterior comes from a
-    :class:`~codesign_bo.bo.surrogate.GPPredictor`; any other BoTorch model is used as it is.
+    :class:`~codesign_bo.bo.surrogate.GPPredictor`; any other BoTorch model through its own
+    ``posterior``.
 
     >>> import torch
     >>> from codesign_bo.bo.surrogate import fit_gp
@@ -73,6 +74,4 @@ def log_expected_improvement(model: Model, best_f: float) -> LogExpectedImprovem
     >>> bool(torch.allclose(log_expected_improvement(gp, best_f=0.5)(Z), plain))
     True
     """
-    if GPPredictor.supports(model):
-        return _PredictorLogEI(model, best_f)
-    return LogExpectedImprovement(model=model, best_f=best_f, maximize=True)
+    return _MarginalsLogEI(model, best_f)

@@ -24,12 +24,14 @@ True
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from botorch.acquisition import AcquisitionFunction
 from botorch.models.model import Model
 from torch import Tensor
 
-from .surrogate import GPPredictor, Kernel, fit_gp
+from .surrogate import Kernel, fit_gp, marginals
 
 __all__ = ["FeasibilityWeighted", "feasibility_probability", "fit_feasibility"]
 
@@ -40,19 +42,17 @@ def fit_feasibility(X: Tensor, feasible: Tensor, kernel: Kernel = "se") -> Model
     return fit_gp(X.to(torch.float64), y, kernel=kernel)
 
 
-def log_feasibility(model: Model | GPPredictor, X: Tensor) -> Tensor:
+def log_feasibility(model: Model, X: Tensor) -> Tensor:
     """``log P(feasible)`` at ``X``: ``n x d`` points give ``n`` values, ``b x 1 x d`` give ``b``."""
-    points = X.squeeze(-2) if X.dim() == 3 else X
-    if isinstance(model, GPPredictor) or GPPredictor.supports(model):
-        predict = model if isinstance(model, GPPredictor) else GPPredictor(model)
-        mu, var = predict(points)
-    else:
-        post = model.posterior(points)
-        mu, var = post.mean.squeeze(-1), post.variance.squeeze(-1)
+    return _log_feasibility(marginals(model), X)
+
+
+def _log_feasibility(predict: Callable[[Tensor], tuple[Tensor, Tensor]], X: Tensor) -> Tensor:
+    mu, var = predict(X.squeeze(-2) if X.dim() == 3 else X)
     return torch.special.log_ndtr(mu / var.clamp_min(1e-12).sqrt())
 
 
-def feasibility_probability(model: Model | GPPredictor, X: Tensor) -> Tensor:
+def feasibility_probability(model: Model, X: Tensor) -> Tensor:
     """``P(feasible)`` at the points ``X`` (``n x d``)."""
     with torch.no_grad():
         return log_feasibility(model, X).exp()
@@ -65,7 +65,7 @@ class FeasibilityWeighted(AcquisitionFunction):
         super().__init__(model=base.model)
         self.base = base
         self.feasibility = feasibility
-        self.predictor = GPPredictor(feasibility) if GPPredictor.supports(feasibility) else None
+        self.marginals = marginals(feasibility)  # the label GP's, factored once
 
     def forward(self, X: Tensor) -> Tensor:
-        return self.base(X) + log_feasibility(self.predictor or self.feasibility, X)
+        return self.base(X) + _log_feasibility(self.marginals, X)

@@ -34,7 +34,7 @@ from scipy.special import erfc
 from torch import Tensor
 
 from .._sobol import sobol_draw, sobol_engine
-from .surrogate import GPPredictor
+from .surrogate import marginals
 
 __all__ = [
     "LipschitzEstimate",
@@ -77,13 +77,6 @@ def estimate_max(R: Tensor) -> float:
     return float(R.max())
 
 
-def _mean_function(model: Model) -> Callable[[Tensor], Tensor]:
-    """``X (n x d) -> mu (n)``: a :class:`GPPredictor` for our GPs, else ``model.posterior``."""
-    if GPPredictor.supports(model):
-        return GPPredictor(model).mean
-    return lambda X: model.posterior(X.unsqueeze(-2)).mean.reshape(X.shape[:-1])
-
-
 def _gradient_norm(mean: Callable[[Tensor], Tensor], X: Tensor, create_graph: bool) -> Tensor:
     if not X.requires_grad:
         X = X.detach().clone().requires_grad_(True)
@@ -98,7 +91,7 @@ def _gradient_norm(mean: Callable[[Tensor], Tensor], X: Tensor, create_graph: bo
 
 def posterior_mean_gradient_norm(model: Model, X: Tensor, create_graph: bool = False) -> Tensor:
     """``||grad mu(p)||`` at each row of ``X`` (``n x d``), by autograd on the posterior mean."""
-    return _gradient_norm(_mean_function(model), X, create_graph)
+    return _gradient_norm(marginals(model).mean, X, create_graph)
 
 
 @dataclass(frozen=True)
@@ -132,7 +125,7 @@ def estimate_lipschitz(
     d = X_data.shape[-1]
     n = n_samples if n_samples is not None else min(1000 * d, 8192)
     cand = torch.cat([sobol(d, n, seed), X_data.to(torch.float64)], dim=0)
-    mean = _mean_function(model)
+    mean = marginals(model).mean
     with torch.enable_grad():
         norms = _gradient_norm(mean, cand, False).detach()
     raw_max = float(norms.max())

@@ -23,6 +23,7 @@ from typing import Literal
 import torch
 from botorch.fit import fit_gpytorch_mll
 from botorch.models import SingleTaskGP
+from botorch.models.model import Model
 from botorch.models.transforms import Standardize
 from botorch.models.utils.gpytorch_modules import get_covar_module_with_dim_scaled_prior
 from gpytorch.constraints import GreaterThan
@@ -40,6 +41,7 @@ __all__ = [
     "fit_gp",
     "gp_hyperparameters",
     "log_marginal_likelihood",
+    "marginals",
 ]
 
 Kernel = Literal["se", "matern52"]
@@ -218,3 +220,26 @@ class GPPredictor:
         var = (prior - v.pow(2).sum(0)).clamp_min(0.0)
         shape = X.shape[:-1]
         return (mu * self.scale + self.shift).reshape(shape), (var * self.scale**2).reshape(shape)
+
+
+class _PosteriorMarginals:
+    """The :class:`GPPredictor` interface on any BoTorch model, through ``model.posterior``."""
+
+    def __init__(self, model: Model) -> None:
+        self.model = model
+
+    def mean(self, X: torch.Tensor) -> torch.Tensor:
+        return self.model.posterior(X.unsqueeze(-2)).mean.reshape(X.shape[:-1])
+
+    def __call__(self, X: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        post = self.model.posterior(X.unsqueeze(-2))
+        return post.mean.reshape(X.shape[:-1]), post.variance.reshape(X.shape[:-1])
+
+
+def marginals(model: Model) -> GPPredictor | _PosteriorMarginals:
+    """Posterior marginals of ``model``: ``m.mean(X)`` and ``m(X) -> (mean, variance)``.
+
+    A :class:`GPPredictor` for the models :func:`fit_gp` makes, the model's own posterior
+    for any other; this is how log EI, the L-hat search and the feasibility weight see a GP.
+    """
+    return GPPredictor(model) if GPPredictor.supports(model) else _PosteriorMarginals(model)
