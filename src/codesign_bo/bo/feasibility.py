@@ -67,5 +67,10 @@ class FeasibilityWeighted(AcquisitionFunction):
         self.feasibility = feasibility
         self.marginals = marginals(feasibility)  # the label GP's, factored once
 
+    def set_X_pending(self, X_pending: Tensor | None = None) -> None:
+        """Pending points go to the base acquisition (for the greedy ``optimize_acqf`` loop)."""
+        self.base.set_X_pending(X_pending)
+        self.X_pending = self.base.X_pending
+
     def forward(self, X: Tensor) -> Tensor:
         return self.base(X) + _log_feasibility(self.marginals, X)

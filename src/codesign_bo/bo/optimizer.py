@@ -31,7 +31,6 @@ from typing import Any
 import numpy as np
 
 from .._lazy import lazy_module
-from .._sobol import sobol_draw, sobol_engine
 from ..errors import InvalidInputError, StateError
 from ..space import Space
 from .stopping import ConvergenceRule, StopStatus
@@ -42,9 +41,8 @@ from .stopping import ConvergenceRule, StopStatus
 torch = lazy_module("torch")
 _acq = lazy_module("codesign_bo.bo.acquisition")
 _feas = lazy_module("codesign_bo.bo.feasibility")
+_batch = lazy_module("codesign_bo.bo.batch")
 _pen = lazy_module("codesign_bo.bo.penalization")
-_sur = lazy_module("codesign_bo.bo.surrogate")
-_botorch_optim = lazy_module("botorch.optim")
 
 Kernel = str  # "se" or "matern52" (see surrogate.Kernel)
 
@@ -57,8 +55,8 @@ STATUSES = ("pending", "complete", "failed")
 FAILURE_POLICIES = ("exclude", "worst", "feasibility")
 _ASK_LOCK = threading.RLock()
 
-#: Grid resolution of the acquisition search in one-dimensional spaces.
-GRID_1D = 4096
+#: The batch rules of :mod:`.batch` (``batch_rule=``); local penalization is the paper's.
+BATCH_RULE_NAMES = ("local-penalization", "qlognei", "thompson", "random")
 
 
 @dataclass
@@ -87,7 +85,8 @@ class BatchRecord:
     ``pending_radii`` are those of the points still under evaluation when the batch was built.
     ``gp`` holds the fitted hyperparameters (Eq. 8) and how the fit was started;
     ``p_feasible[k]`` the modelled probability that point ``k`` can be evaluated (with
-    ``failures="feasibility"`` once something has failed).
+    ``failures="feasibility"`` once something has failed); ``rule`` the batch rule that chose
+    the batch (``L`` to ``widths`` are local penalization's; other rules leave them empty).
     """
 
     iteration: int
@@ -104,6 +103,7 @@ class BatchRecord:
     wall_time_s: float = 0.0
     gp: dict[str, Any] | None = None
     p_feasible: list[float] = field(default_factory=list)
+    rule: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -155,6 +155,11 @@ class BatchBayesianOptimizer:
         crash constraints (unstable designs, slack tethers); ``"feasibility"`` keeps the cost
         GP on the successes and weights EI by the probability of success from a second GP
         fitted to success/failure labels (:mod:`codesign_bo.bo.feasibility`).
+    batch_rule:
+        How a batch is chosen after the initial designs (:mod:`codesign_bo.bo.batch`):
+        ``"local-penalization"`` (the paper's Algorithm 3, default), ``"qlognei"`` (BoTorch's
+        q log noisy expected improvement, greedy), ``"thompson"`` (Thompson sampling on a
+        Sobol candidate set) or ``"random"`` (Sobol points; a baseline).
     torch_threads:
         Intra-op threads torch may use while a batch is chosen.  The GP systems here are tiny,
         so threads only add synchronization; on a loaded 2-core machine one thread made the
@@ -199,6 +204,7 @@ class BatchBayesianOptimizer:
         min_distance: float = 1e-6,
         failures: str = "exclude",
         torch_threads: int = 1,
+        batch_rule: str = "local-penalization",
     ) -> None:
         if not isinstance(space, Space):
             raise InvalidInputError("space", f"expected a Space, got {type(space).__name__}")
@@ -218,6 +224,10 @@ class BatchBayesianOptimizer:
             raise InvalidInputError(
                 "failures", f"must be one of {FAILURE_POLICIES}, got {failures!r}"
             )
+        if batch_rule not in BATCH_RULE_NAMES:
+            raise InvalidInputError(
+                "batch_rule", f"must be one of {BATCH_RULE_NAMES}, got {batch_rule!r}"
+            )
         if not (min_distance >= 0 and math.isfinite(min_distance)):
             raise InvalidInputError(
                 "min_distance", f"must be a non-negative number, got {min_distance!r}"
@@ -234,6 +244,7 @@ class BatchBayesianOptimizer:
         self.min_distance = float(min_distance)
         self.failures = failures
         self.torch_threads = int(torch_threads)
+        self.batch_rule = batch_rule
         self._evals: list[Evaluation] = []
         self._batches: list[BatchRecord] = []
         self.model_ = None
@@ -368,7 +379,8 @@ class BatchBayesianOptimizer:
         else:
             n = self.batch_size if n is None else int(n)
             kind = "penalized"
-            X_new, record = self._penalized_batch(int(n), complete, extra, seed, iteration)
+            X_new, record = self._chosen_batch(int(n), complete, extra, seed, iteration)
+            kind = record.kind
         designs = [self.space.from_unit(x.numpy()) for x in X_new]
         record.designs = [dict(d) for d in designs]
         record.wall_time_s = time.perf_counter() - t0
@@ -414,64 +426,19 @@ class BatchBayesianOptimizer:
         """Every design a suggestion must not duplicate: observed, failed, pending, extra pending."""
         return torch.cat([self._unit([e.design for e in self._evals]), self._unit(extra)])
 
-    def _is_new(self, x: torch.Tensor, taken: torch.Tensor) -> bool:
-        if taken.numel() == 0:
-            return True
-        return bool((taken - x).norm(dim=-1).min() > self.min_distance)
-
-    def _space_filling(self, n: int, extra: Sequence[Mapping[str, float]]) -> list[torch.Tensor]:
+    def _space_filling(self, n: int, extra: Sequence[Mapping[str, float]]) -> torch.Tensor:
         n_before = sum(e.kind in ("initial", "space-filling") for e in self._evals)
-        engine = sobol_engine(self.space.dim, self.seed)
-        if n_before:
-            engine.fast_forward(n_before)
-        taken = self._taken(extra)
-        out: list[torch.Tensor] = []
-        while len(out) < n:
-            x = torch.from_numpy(sobol_draw(engine, 1))[0]
-            if self._is_new(x, taken):
-                out.append(x)
-                taken = torch.cat([taken, x[None]])
-        return out
+        return _batch.space_filling(
+            self.space.dim,
+            n,
+            self.seed,
+            skip=n_before,
+            taken=self._taken(extra),
+            min_distance=self.min_distance,
+        )
 
-    def _fit(self, X: torch.Tensor, R: torch.Tensor) -> tuple[Any, dict[str, Any]]:
-        """Fit the GP, warm-started from the last batch's hyperparameters.
-
-        A cold fit from the priors' modes is also made whenever the data have doubled
-        since the last cold fit (so at most logarithmically many), and the fit with the higher
-        marginal likelihood is kept.  Everything depends only on the stored history, so a
-        rebuilt optimizer fits exactly what the original would have.
-        """
-        prev = next((b.gp for b in reversed(self._batches) if b.gp), None)
-        n = int(X.shape[0])
-        fits = []
-        if prev is not None:
-            fits.append(
-                (
-                    "warm",
-                    _sur.fit_gp(
-                        X,
-                        R,
-                        kernel=self.kernel,
-                        noise_free=self.noise_free,
-                        init=prev["hyperparameters"],
-                    ),
-                )
-            )
-        cold_n = prev["cold_fit_n"] if prev is not None else 0
-        if prev is None or n >= 2 * cold_n:
-            fits.append(("cold", _sur.fit_gp(X, R, kernel=self.kernel, noise_free=self.noise_free)))
-            cold_n = n
-        scored = [(_sur.log_marginal_likelihood(m), i, how, m) for i, (how, m) in enumerate(fits)]
-        mll, _, how, model = max(scored, key=lambda t: (t[0], -t[1]))
-        info = {
-            "hyperparameters": _sur.gp_hyperparameters(model),
-            "cold_fit_n": cold_n,
-            "start": how,
-            "log_marginal_likelihood": mll,
-        }
-        return model, info
-
-    def _penalized_batch(self, n, complete, extra, seed, iteration):
+    def _chosen_batch(self, n, complete, extra, seed, iteration):
+        """Fit the GP and let the batch rule choose ``n`` points (:mod:`.batch`)."""
         costs = [float(e.cost) for e in complete]  # type: ignore[arg-type]
         designs = [e.design for e in complete]
         if self.failures == "worst":
@@ -480,10 +447,13 @@ class BatchBayesianOptimizer:
             costs += [max(costs)] * len(failed)
         X = self._unit(designs)
         R = -torch.tensor(costs, dtype=torch.float64)  # Eq. 4
-        d = self.space.dim
+        kind = "penalized" if self.batch_rule == "local-penalization" else self.batch_rule
         with torch.random.fork_rng():
             torch.manual_seed(seed)
-            model, gp_info = self._fit(X, R)
+            prev = next((b.gp for b in reversed(self._batches) if b.gp), None)
+            model, gp_info = _batch.fit_surrogate(
+                X, R, kernel=self.kernel, noise_free=self.noise_free, previous=prev
+            )
             self.model_ = model
             M = _pen.estimate_max(R)  # Eq. 22
             base = _acq.log_expected_improvement(model, best_f=M)  # Eq. 14 (log form)
@@ -503,83 +473,26 @@ class BatchBayesianOptimizer:
                     self._unit(extra),
                 ]
             )
-            record = BatchRecord(iteration, "penalized", [], R_M=M, gp=gp_info)
-            if n > 1 or len(pend):
-                lip = _pen.estimate_lipschitz(model, X, R, seed=seed % (2**31))  # Eq. 23
-                record.L, record.L_floor = lip.L, lip.floor
-                acq = _pen.LocalPenalization(model, base, L=lip.L, M=M, X_pending=pend)
-                record.pending_radii = acq.radii.tolist()
-            else:
-                acq = _pen.LocalPenalization(model, base, L=1.0, M=M)  # no centers: plain log EI
-            bounds = torch.stack([torch.zeros(d), torch.ones(d)]).to(torch.float64)
-            # Raw samples and their base acquisition are computed once per batch; each greedy
-            # step only adds the (cheap) penalties to pick its starting points (Algorithm 3).
-            raw = _pen.sobol(d, self.raw_samples, seed).unsqueeze(-2)
-            with torch.no_grad():
-                raw_base = base(raw)
-            # In one dimension the acquisition is maximized exactly on a fine grid (spacing
-            # 1/GRID_1D of the range): as good as a gradient search there and much cheaper,
-            # which matters for the inner loop (one ask per window).
-            grid = grid_base = None
-            if d == 1:
-                grid = torch.linspace(0.0, 1.0, GRID_1D + 1, dtype=torch.float64).reshape(-1, 1, 1)
-                with torch.no_grad():
-                    grid_base = base(grid)
-            taken = self._taken(extra)
-            chosen: list[torch.Tensor] = []
-            for k in range(n):
-                centers = torch.cat([pend, torch.stack(chosen)]) if chosen else pend
-                acq.set_X_pending(centers)
-                with torch.no_grad():
-                    raw_vals = raw_base + acq.log_penalty(raw)
-                if grid is not None:
-                    with torch.no_grad():
-                        vals = grid_base + acq.log_penalty(grid)
-                    i = int(vals.argmax())
-                    x, val = grid[i].reshape(-1), vals[i]
-                else:
-                    starts = raw[torch.topk(raw_vals, k=min(self.num_restarts, len(raw))).indices]
-                    cand, val = _botorch_optim.optimize_acqf(
-                        acq,
-                        bounds=bounds,
-                        q=1,
-                        num_restarts=len(starts),
-                        batch_initial_conditions=starts,
-                        options={"maxiter": 100, "factr": 1e8},
-                        retry_on_optimization_warning=False,
-                    )
-                    x = cand.detach().reshape(-1).clamp(0.0, 1.0)
-                if not self._is_new(x, taken):
-                    x, val = self._best_new_point(acq, taken, seed + k)
-                chosen.append(x)
-                taken = torch.cat([taken, x[None]])
-                record.log_acquisition.append(float(val))
-            if feas_model is not None:
-                record.p_feasible = _feas.feasibility_probability(
-                    feas_model, torch.stack(chosen)
-                ).tolist()
-            if record.L is not None:
-                acq.set_X_pending(torch.stack(chosen))
-                record.radii = acq.radii.tolist()
-                record.widths = acq.widths.tolist()
-        return chosen, record
-
-    def _best_new_point(self, acq, taken, seed) -> tuple[torch.Tensor, torch.Tensor]:
-        """Fallback when the optimizer lands on a taken design: best Sobol point that is new."""
-        engine = sobol_engine(self.space.dim, seed)
-        while True:
-            cand = torch.from_numpy(sobol_draw(engine, max(1024, 64 * self.space.dim)))
-            dist = (
-                torch.cdist(cand, taken).min(dim=-1).values
-                if taken.numel()
-                else torch.full((len(cand),), math.inf)
+            problem = _batch.BatchProblem(
+                model,
+                X,
+                R,
+                base,
+                pending=pend,
+                taken=self._taken(extra),
+                best_f=M,
+                feasibility=feas_model,
+                num_restarts=self.num_restarts,
+                raw_samples=self.raw_samples,
+                min_distance=self.min_distance,
             )
-            cand = cand[dist > self.min_distance]
-            if len(cand):
-                with torch.no_grad():
-                    vals = acq(cand.unsqueeze(-2))
-                i = int(vals.argmax())
-                return cand[i], vals[i]
+            choice = _batch.choose_batch(self.batch_rule, problem, n, seed)
+            record = BatchRecord(
+                iteration, kind, [], R_M=M, gp=gp_info, rule=self.batch_rule, **choice.diagnostics
+            )
+            if feas_model is not None:
+                record.p_feasible = _feas.feasibility_probability(feas_model, choice.X).tolist()
+        return list(choice.X), record
 
     # ------------------------------------------------------------------ tell
     def _match(
@@ -720,6 +633,7 @@ class BatchBayesianOptimizer:
                 "min_distance": self.min_distance,
                 "failures": self.failures,
                 "torch_threads": self.torch_threads,
+                "batch_rule": self.batch_rule,
                 "convergence": asdict(self.convergence),
             },
             "history": self.history,
