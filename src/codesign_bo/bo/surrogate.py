@@ -5,8 +5,8 @@ A BoTorch :class:`~botorch.models.SingleTaskGP` with
 * the squared-exponential ARD kernel of Eq. 7, ``k(p, p') = s0^2 exp(-1/2 (p - p')^T Lambda^-2 (p - p'))``,
   i.e. a :class:`~gpytorch.kernels.ScaleKernel` (the output scale ``s0^2``) around an ARD
   :class:`~gpytorch.kernels.RBFKernel` (``Lambda``); a Matérn 5/2 kernel can be selected instead;
-* hyperparameters chosen by maximizing the marginal log likelihood (Eq. 8 and 9) with
-  :func:`~botorch.fit.fit_gpytorch_mll`.  BoTorch's dimension-scaled log-normal prior on the
+* hyperparameters chosen by maximizing the marginal log likelihood (Eq. 8 and 9), in closed
+  form by L-BFGS-B (:mod:`.likelihood`) or with :func:`~botorch.fit.fit_gpytorch_mll`.  BoTorch's dimension-scaled log-normal prior on the
   lengthscales is kept, so the fit is a maximum a posteriori estimate; it keeps fits with two or
   three points (the paper's initialization) from collapsing to degenerate lengthscales;
 * inputs in the unit cube and outcomes standardized (:class:`~botorch.models.transforms.Standardize`),
@@ -33,11 +33,14 @@ from gpytorch.mlls import ExactMarginalLogLikelihood
 from linear_operator.utils.cholesky import psd_safe_cholesky
 
 from ..errors import InvalidInputError
+from .likelihood import NotPositiveDefinite, fit_fast, one_blas_thread, problem_of
 
 __all__ = [
+    "FitMethod",
     "GPPredictor",
     "Kernel",
     "NOISE_FREE_VARIANCE",
+    "build_gp",
     "fit_gp",
     "gp_hyperparameters",
     "log_marginal_likelihood",
@@ -50,7 +53,7 @@ Kernel = Literal["se", "matern52"]
 NOISE_FREE_VARIANCE = 1e-6
 
 
-def fit_gp(
+def build_gp(
     X: torch.Tensor,
     R: torch.Tensor,
     *,
@@ -58,19 +61,9 @@ def fit_gp(
     noise_free: bool = False,
     init: Mapping[str, list[float]] | None = None,
 ) -> SingleTaskGP:
-    """Fit the GP of Eq. 5 to 11 to rewards ``R`` (shape ``n``) at unit-cube inputs ``X`` (``n x d``).
+    """The GP of Eq. 5 to 11 on rewards ``R`` at unit-cube inputs ``X``, before its fit.
 
-    The marginal-likelihood optimizer starts from the priors' modes, or from ``init``
-    (hyperparameters of an earlier fit, as returned by :func:`gp_hyperparameters`), which makes
-    refits after a few new points an order of magnitude faster.  Deterministic for given data
-    and start; call it inside :func:`torch.random.fork_rng` with a seed if a failed fit's random
-    restarts should be reproducible too.
-
-    >>> import torch
-    >>> X = torch.tensor([[0.1], [0.5], [0.9]], dtype=torch.float64)
-    >>> gp = fit_gp(X, torch.sin(6 * X).squeeze(-1))
-    >>> gp.posterior(X).mean.shape
-    torch.Size([3, 1])
+    Hyperparameters at the priors' modes, or at ``init`` (see :func:`fit_gp`).
     """
     if kernel not in ("se", "matern52"):
         raise InvalidInputError("kernel", f"must be 'se' or 'matern52', got {kernel!r}")
@@ -101,15 +94,58 @@ def fit_gp(
             if k in target and not (noise_free and "noise" in k)
         }
         model.load_state_dict(start, strict=False)
-    mll = ExactMarginalLogLikelihood(model.likelihood, model)
-    with warnings.catch_warnings():
-        warnings.simplefilter(
-            "ignore"
-        )  # optimization warnings are handled by fit_gpytorch_mll's retries
-        # ftol 1e-7 (relative change of the MLL between L-BFGS-B steps): cold fits reach the
-        # same optimum as SciPy's default 2.2e-9 to the printed digits, while warm-started
-        # refits stop ~3x sooner instead of polishing a flat optimum.
-        fit_gpytorch_mll(mll, optimizer_kwargs={"options": {"ftol": 1e-7}})
+    return model
+
+
+FitMethod = Literal["auto", "gpytorch"]
+
+
+def fit_gp(
+    X: torch.Tensor,
+    R: torch.Tensor,
+    *,
+    kernel: Kernel = "se",
+    noise_free: bool = False,
+    init: Mapping[str, list[float]] | None = None,
+    method: FitMethod = "auto",
+) -> SingleTaskGP:
+    """Fit the GP of Eq. 5 to 11 to rewards ``R`` (shape ``n``) at unit-cube inputs ``X`` (``n x d``).
+
+    The marginal-likelihood optimizer starts from the priors' modes, or from ``init``
+    (hyperparameters of an earlier fit, as returned by :func:`gp_hyperparameters`), which makes
+    refits after a few new points an order of magnitude faster.  Deterministic for given data
+    and start; call it inside :func:`torch.random.fork_rng` with a seed if a failed fit's random
+    restarts should be reproducible too.
+
+    ``method="auto"`` maximizes the closed-form MLL of :mod:`.likelihood` by L-BFGS-B (the same
+    optimizer, start, bounds and options as BoTorch's ``fit_gpytorch_mll``, an order of
+    magnitude faster for small data sets) and falls back to ``fit_gpytorch_mll`` (with BoTorch's
+    retries) where that does not apply or fails; ``"gpytorch"`` always uses
+    ``fit_gpytorch_mll``.  ``model.fit_path`` says which fit was used (``"fast"`` or
+    ``"gpytorch"``).
+
+    >>> import torch
+    >>> X = torch.tensor([[0.1], [0.5], [0.9]], dtype=torch.float64)
+    >>> gp = fit_gp(X, torch.sin(6 * X).squeeze(-1))
+    >>> gp.posterior(X).mean.shape, gp.fit_path
+    (torch.Size([3, 1]), 'fast')
+    """
+    if method not in ("auto", "gpytorch"):
+        raise InvalidInputError("method", f"must be 'auto' or 'gpytorch', got {method!r}")
+    model = build_gp(X, R, kernel=kernel, noise_free=noise_free, init=init)
+    # ftol 1e-7 (relative change of the MLL between L-BFGS-B steps): cold fits reach the
+    # same optimum as SciPy's default 2.2e-9 to the printed digits, while warm-started
+    # refits stop ~3x sooner instead of polishing a flat optimum.
+    options = {"ftol": 1e-7}
+    fast = method == "auto" and fit_fast(model, options)
+    model.fit_path = "fast" if fast else "gpytorch"
+    if not fast:
+        mll = ExactMarginalLogLikelihood(model.likelihood, model)
+        with warnings.catch_warnings():
+            warnings.simplefilter(
+                "ignore"
+            )  # optimization warnings are handled by fit_gpytorch_mll's retries
+            fit_gpytorch_mll(mll, optimizer_kwargs={"options": options})
     model.eval()
     return model
 
@@ -132,8 +168,20 @@ def gp_hyperparameters(model: SingleTaskGP) -> dict[str, list[float]]:
     return {k: state[k].detach().reshape(-1).tolist() for k in _HYPER_KEYS if k in state}
 
 
-def log_marginal_likelihood(model: SingleTaskGP) -> float:
-    """Eq. 9 (plus the lengthscale prior, divided by n as GPyTorch does) at the fitted values."""
+def log_marginal_likelihood(model: SingleTaskGP, *, exact_gpytorch: bool = False) -> float:
+    """Eq. 9 (plus the priors, divided by n as GPyTorch does) at the fitted values.
+
+    Computed in closed form (:mod:`.likelihood`) where it applies, else (or with
+    ``exact_gpytorch=True``) by GPyTorch's ``ExactMarginalLogLikelihood``; the two agree to
+    about 1e-12 (``tests/test_likelihood.py``).
+    """
+    problem = None if exact_gpytorch else problem_of(model)
+    if problem is not None:
+        try:
+            with one_blas_thread():
+                return float(problem.value_and_grad(problem.theta())[0])
+        except NotPositiveDefinite:  # not factorable without jitter: GPyTorch adds it
+            pass
     mll = ExactMarginalLogLikelihood(model.likelihood, model)
     model.train()
     try:
