@@ -111,7 +111,7 @@ def test_process_workers_cap_threads(process_executor):
 
 
 def test_process_pool_context_manager_shuts_down():
-    with make_executor("process", workers=1) as ex:  # no task, so no worker is started
+    with make_executor("process", workers=1) as ex:  # its worker started and stopped
         pass
     with pytest.raises(RuntimeError):
         ex.submit(pure, 1.0)
@@ -237,3 +237,70 @@ def test_missing_dask_is_a_clear_error(monkeypatch):
         make_executor("dask")
     assert err.value.field == "executor"
     assert "dask" in str(err.value)
+
+
+_HOLDER = """
+import os, sys, time
+from codesign_bo.execution import make_executor
+
+if __name__ == "__main__":
+    ex = make_executor(sys.argv[1], workers=2)
+    if sys.argv[1] == "dask":
+        pids = list(ex.client.run(os.getpid).values())
+    else:
+        for f in [ex.submit(time.sleep, 0.2) for _ in range(2)]:
+            f.result()
+        pids = [p.pid for p in ex._processes.values()]
+    ex.submit(time.sleep, 600)  # a worker busy when the parent dies
+    print(" ".join(map(str, pids)), flush=True)
+    time.sleep(600)
+"""
+
+
+def _kill_holder(tmp_path, kind, sig):
+    from _process_tools import start_in_group, wait_gone
+
+    (tmp_path / "holder.py").write_text(_HOLDER)
+    proc = start_in_group(
+        [sys.executable, str(tmp_path / "holder.py"), kind], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        pids = [int(p) for p in proc.stdout.readline().split()]
+        assert len(pids) == 2 and proc.pid not in pids
+        proc.send_signal(sig)
+        proc.wait(timeout=30)
+        return pids, wait_gone(pids, timeout=5.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.stdout.close()
+
+
+@pytest.mark.parametrize("sig", ["SIGKILL", "SIGTERM"])
+def test_process_pool_workers_die_with_their_parent(tmp_path, sig):
+    import signal
+
+    pids, left = _kill_holder(tmp_path, "process", getattr(signal, sig))
+    assert left == [], f"workers {left} of {pids} outlived their parent ({sig}) by 5 s"
+
+
+@pytest.mark.skipif(not HAS_DASK, reason="dask not installed")
+def test_local_dask_workers_die_with_their_parent(tmp_path):
+    import signal
+
+    pids, left = _kill_holder(tmp_path, "dask", signal.SIGKILL)
+    assert left == [], f"Dask workers {left} of {pids} outlived their parent by 5 s"
+
+
+def test_die_with_parent_exits_when_the_parent_is_already_gone(tmp_path):
+    # a worker whose parent died before its guards were armed leaves at once
+    code = "from codesign_bo.execution import die_with_parent; die_with_parent(999999999)"
+    done = subprocess.run([sys.executable, "-c", code], timeout=60)
+    assert done.returncode == 1
+
+
+def test_worker_limit_is_refused_with_the_figure_and_the_limit():
+    from codesign_bo.execution import MAX_WORKERS
+
+    with pytest.raises(InvalidInputError, match=f"1000000 is more than .* limit of {MAX_WORKERS}"):
+        make_executor("process", workers=1_000_000)

@@ -27,6 +27,14 @@ Every executor is a context manager; leaving the ``with`` block shuts down what
 :func:`make_executor` created (pool, client, local cluster), never a cluster it was only
 given the address of.
 
+Worker processes never outlive the process that started them (:func:`die_with_parent`): when
+it ends in any way (SIGKILL included), its process-pool and local-Dask workers exit within
+about a second, by the kernel's parent-death signal on Linux (``prctl(PR_SET_PDEATHSIG)``) and,
+everywhere, by a watchdog thread in each worker that sees the parent change.  The pool's
+workers are all started at once by the thread that calls :func:`make_executor` (the parent
+death signal fires when that *thread* ends, so it is only armed when that thread is the main
+thread; the watchdog covers the rest).
+
 >>> with make_executor("serial") as ex:
 ...     list(ex.map(pow, [2, 3], [3, 2]))
 [8, 9]
@@ -40,6 +48,9 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import sys
+import threading
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from typing import Any, Literal
@@ -50,12 +61,23 @@ __all__ = [
     "DaskExecutor",
     "ExecutorKind",
     "SerialExecutor",
+    "MAX_WORKERS",
     "available_cores",
+    "die_with_parent",
     "make_executor",
     "warm_up",
 ]
 
 ExecutorKind = Literal["process", "serial", "dask"]
+
+#: The most worker processes :func:`make_executor` starts on this machine (each imports torch,
+#: about 400 MB): a generous multiple of the cores, far below what would exhaust memory.
+MAX_WORKERS = max(64, 8 * (os.cpu_count() or 1))
+
+#: How often a worker's watchdog checks that its parent is still there (s).
+WATCHDOG_PERIOD_S = 0.25
+
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 _THREAD_VARS = (
     "OMP_NUM_THREADS",
@@ -161,9 +183,75 @@ class DaskExecutor(Executor):
                 self.cluster.close()
 
 
-def _init_worker(n: int | None, fast_exit: bool) -> None:
-    """Worker initializer: cap BLAS/OpenMP threads (before torch or numpy is imported there);
-    with ``fast_exit``, end the worker by :func:`_quick_exit`."""
+def die_with_parent(parent_pid: int | None, *, pdeathsig: bool = True) -> None:
+    """Make this (worker) process exit as soon as its parent process ``parent_pid`` is gone
+    (None: the process that is its parent now, as for a fork server's children).
+
+    Two guards: on Linux with ``pdeathsig``, ``prctl(PR_SET_PDEATHSIG, SIGKILL)``, so the
+    kernel kills this process when the parent *thread* that started it ends (arm it only when
+    that thread lives as long as the parent process: its main thread); and everywhere a daemon
+    thread that calls ``os._exit`` once ``os.getppid()`` is no longer ``parent_pid`` (the
+    parent died and this process was re-parented).  If the parent is already gone, this
+    process exits at once.  Called by the pool's worker initializer and, on the workers of a
+    local Dask cluster, by a worker plugin.
+    """
+    if pdeathsig and sys.platform.startswith("linux"):
+        try:
+            import ctypes
+            import signal
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):  # no libc or no prctl: the watchdog remains
+            pass
+    if parent_pid is None:
+        parent_pid = os.getppid()
+    if os.getppid() != parent_pid or parent_pid == 1:  # died before the guards were in place
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(WATCHDOG_PERIOD_S)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
+def _die_with_parent_plugin(parent_pid: int) -> Any:
+    """A Dask worker plugin that runs :func:`die_with_parent` in every worker of a local cluster.
+
+    A ``LocalCluster``'s nannies run in the loop thread of the process that made it (alive as
+    long as that process), so that process is the parent of every worker process; registered
+    on the client, the plugin also reaches the workers a nanny restarts.
+    """
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class DieWithParent(WorkerPlugin):
+        name = "codesign-bo-die-with-parent"
+
+        def setup(self, worker: Any) -> None:
+            die_with_parent(parent_pid, pdeathsig=True)
+
+    return DieWithParent()
+
+
+def _init_worker(
+    n: int | None, fast_exit: bool, parent_pid: int | None = None, pdeathsig: bool = False
+) -> None:
+    """Worker initializer: exit with the parent (:func:`die_with_parent`); cap BLAS/OpenMP
+    threads (before torch or numpy is imported there); with ``fast_exit``, end the worker by
+    :func:`_quick_exit`."""
+    if parent_pid is not None:
+        die_with_parent(parent_pid, pdeathsig=pdeathsig)
+    import signal
+
+    # Ctrl-C in a terminal reaches the whole process group: only the main process acts on
+    # it (a worker that died of it would turn its evaluation into a failure).  A SIGTERM to
+    # the group ends the main process first: a worker waits a moment for that (and then
+    # dies with it) before it obeys, so no evaluation is recorded as failed by a dying run.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _term_after_parent)
     if n is not None:
         for var in _THREAD_VARS:
             os.environ.setdefault(var, str(n))
@@ -171,6 +259,15 @@ def _init_worker(n: int | None, fast_exit: bool) -> None:
         import atexit
 
         atexit.register(_quick_exit)
+
+
+def _term_after_parent(signum: int, frame: Any) -> None:
+    """A pool worker's SIGTERM: give the parent (signalled too, in a group) 1 s to die first."""
+    parent = os.getppid()
+    deadline = time.monotonic() + 1.0
+    while time.monotonic() < deadline and os.getppid() == parent:
+        time.sleep(0.02)
+    os._exit(128 + signum)
 
 
 def _quick_exit() -> None:
@@ -191,12 +288,44 @@ def _quick_exit() -> None:
     os._exit(0)
 
 
-def _check_count(field: str, value: Any) -> int | None:
+def _check_count(field: str, value: Any, limit: int | None = None) -> int | None:
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise InvalidInputError(field, f"must be an integer >= 1 or None, got {value!r}")
+    if limit is not None and value > limit:
+        raise InvalidInputError(
+            field,
+            f"{value} is more than this machine's limit of {limit} "
+            f"({os.cpu_count() or 1} cores; each worker process needs about 400 MB)",
+        )
     return value
+
+
+class _WorkerPool(ProcessPoolExecutor):
+    """A process pool whose workers are all started now, by the calling thread, and exit with
+    this process (:func:`die_with_parent`)."""
+
+    def __init__(self, max_workers: int, mp_context: Any, threads: int | None, fast_exit: bool):
+        # the parent death signal is tied to the thread that starts the workers: armed only
+        # when that is the main thread, and only when they are all started here (not later,
+        # on demand, by whichever thread submits)
+        eager = hasattr(self, "_launch_processes") and hasattr(
+            self, "_start_executor_manager_thread"
+        )
+        main = threading.current_thread() is threading.main_thread()
+        spawned_by = os.getpid() if mp_context.get_start_method() == "spawn" else None
+        super().__init__(
+            max_workers=max_workers,
+            mp_context=mp_context,
+            initializer=_init_worker,
+            # a fork server's children have the server as parent; it exits with this process
+            initargs=(threads, fast_exit, spawned_by, eager and main),
+        )
+        if eager:
+            with self._shutdown_lock:  # type: ignore[attr-defined]
+                self._launch_processes()  # type: ignore[attr-defined]
+                self._start_executor_manager_thread()  # type: ignore[attr-defined]
 
 
 def make_executor(
@@ -220,7 +349,7 @@ def make_executor(
         raise InvalidInputError(
             "executor", f"unknown kind {kind!r}; choose 'process', 'serial' or 'dask'"
         )
-    workers = _check_count("workers", workers)
+    workers = _check_count("workers", workers, MAX_WORKERS)
     threads_per_worker = _check_count("threads_per_worker", threads_per_worker)
     if address is not None and kind != "dask":
         raise InvalidInputError(
@@ -238,11 +367,11 @@ def make_executor(
                 "start_method",
                 f"must be 'spawn' or 'forkserver' (never fork), got {start_method!r}",
             )
-        return ProcessPoolExecutor(
-            max_workers=workers or available_cores(),
-            mp_context=multiprocessing.get_context(start_method),
-            initializer=_init_worker,
-            initargs=(threads_per_worker, bool(fast_exit)),
+        return _WorkerPool(
+            workers or available_cores(),
+            multiprocessing.get_context(start_method),
+            threads_per_worker,
+            bool(fast_exit),
         )
 
     try:
@@ -261,9 +390,12 @@ def make_executor(
         threads_per_worker=1,
         processes=True,
         dashboard_address=":0",  # a free port, never a clash with another cluster
+        # a worker that loses its scheduler (this process) leaves after this long at most
+        death_timeout=10,
     )
     try:
         client = Client(cluster)
+        client.register_plugin(_die_with_parent_plugin(os.getpid()))
     except BaseException:
         cluster.close()
         raise

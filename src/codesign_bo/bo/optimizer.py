@@ -53,6 +53,10 @@ __all__ = ["BatchBayesianOptimizer", "BatchRecord", "Evaluation"]
 #: Two unit-cube points closer than this are the same design (used to match results to asks).
 MATCH_TOL = 1e-9
 
+#: The most designs one batch may hold (and the most initial designs): each design of a batch
+#: is chosen by its own acquisition search, so a larger batch is hours of selection.
+MAX_BATCH_SIZE = 256
+
 STATUSES = ("pending", "complete", "failed")
 FAILURE_POLICIES = ("exclude", "worst", "feasibility")
 _ASK_LOCK = threading.RLock()
@@ -202,14 +206,21 @@ class BatchBayesianOptimizer:
     ) -> None:
         if not isinstance(space, Space):
             raise InvalidInputError("space", f"expected a Space, got {type(space).__name__}")
-        for name, value, lo in (
-            ("batch_size", batch_size, 1),
-            ("n_initial", n_initial, 1),
-            ("num_restarts", num_restarts, 1),
-            ("raw_samples", raw_samples, 1),
+        for name, value, lo, hi in (
+            ("batch_size", batch_size, 1, MAX_BATCH_SIZE),
+            ("n_initial", n_initial, 1, MAX_BATCH_SIZE),
+            ("num_restarts", num_restarts, 1, 1000),
+            ("raw_samples", raw_samples, 1, 100_000),
+            ("torch_threads", torch_threads, 1, 1024),
         ):
             if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < lo:
                 raise InvalidInputError(name, f"must be an integer >= {lo}, got {value!r}")
+            if value > hi:
+                raise InvalidInputError(name, f"{value} is more than the limit of {hi}")
+        if convergence is not None and not isinstance(convergence, ConvergenceRule):
+            raise InvalidInputError(
+                "convergence", f"expected a ConvergenceRule, got {type(convergence).__name__}"
+            )
         if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
             raise InvalidInputError("seed", f"must be a non-negative integer, got {seed!r}")
         if kernel not in ("se", "matern52"):

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 
 from . import app
-from ._common import user_errors
+from ._common import Interruption, interruptible, resume_command, user_errors
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -29,28 +29,26 @@ WARM_UP = (
 
 
 def _parse_sizes(text: str) -> list[int]:
+    """``"1,3,4"`` -> ``[1, 3, 4]``; spaces only around commas ("1 3" is refused, not 13)."""
     from ..errors import InvalidInputError
+    from ..reproduce.study import check_batch_sizes
 
-    try:
-        sizes = [int(s) for s in text.replace(" ", "").split(",") if s]
-    except ValueError:
-        raise InvalidInputError(
-            "--batch-sizes", f"must be comma-separated positive integers, got {text!r}"
-        ) from None
-    if not sizes or any(s < 1 for s in sizes):
+    parts = [p.strip() for p in text.split(",")]
+    if not text.strip() or any(not p.isdigit() or not p.isascii() for p in parts):
         raise InvalidInputError(
             "--batch-sizes", f"must be comma-separated positive integers, got {text!r}"
         )
-    return sizes
+    try:
+        return check_batch_sizes([int(p) for p in parts])
+    except InvalidInputError as exc:
+        raise InvalidInputError("--batch-sizes", exc.problem) from None
 
 
 @app.command()
 def reproduce(
     batch_sizes: str = typer.Option("1,3,4", help="Batch sizes to run, comma-separated."),
     seed: int = typer.Option(0, min=0, help="Seed fixing every random choice."),
-    out: Path = typer.Option(
-        Path("reproduction"), help="Output directory (store, figures, report)."
-    ),
+    out: str = typer.Option("reproduction", help="Output directory (store, figures, report)."),
     workers: int = typer.Option(None, min=1, help="Worker processes (default: one per core)."),
     resume: bool = typer.Option(False, "--resume", help="Continue the runs stored in --out."),
     quick: bool = typer.Option(False, "--quick", help="Reduced budget (tests, smoke runs)."),
@@ -62,56 +60,141 @@ def reproduce(
         help="Failed designs in the outer GP: feasibility (weight EI by P(success)), worst, exclude.",
     ),
 ) -> None:
-    """Run the BAT co-design for each batch size; write Figs. 6-10, Table 5, summary.json, report.html."""
+    """Run the BAT co-design for each batch size; write Figs. 6-10, Table 5, summary.json, report.html.
+
+    Ctrl-C or SIGTERM stops at once and says how to resume; a second run on the same --out
+    is refused while the first holds it (docs/operations.md).
+    """
     from rich.console import Console
 
     from ..errors import InvalidInputError
-    from ..execution import available_cores, make_executor, warm_up
+    from ..execution import MAX_WORKERS, available_cores, make_executor, warm_up
+    from ..locking import OutputLock
+    from ..reproduce import report
+    from ..reproduce.pipeline import prepare_out
+    from ..reproduce.study import STORE_NAME
 
     console = Console(stderr=True)
+    command = "codesign-bo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     with user_errors():
+        # every input is read and checked before anything is written or started
         sizes = _parse_sizes(batch_sizes)
+        if executor not in ("process", "serial", "dask"):
+            raise InvalidInputError(
+                "--executor", f"must be process, serial or dask, got {executor!r}"
+            )
         if executor == "serial" and workers not in (None, 1):
             raise InvalidInputError("--workers", "the serial executor has one worker")
+        if workers is not None and workers > MAX_WORKERS:
+            raise InvalidInputError(
+                "--workers", f"{workers} is more than this machine's limit of {MAX_WORKERS}"
+            )
+        if address is not None and executor != "dask":
+            raise InvalidInputError("--address", "only --executor dask takes an address")
         policies = ("feasibility", "worst", "exclude")  # bo.optimizer.FAILURE_POLICIES
         if failures not in policies:
             raise InvalidInputError(
                 "--failures", f"must be one of {', '.join(policies)}, got {failures!r}"
             )
-        # Start the workers first: they import torch and build the BAT model while this
-        # process imports the rest.
-        pool = make_executor(executor, workers, address, fast_exit=True)  # type: ignore[arg-type]
+        try:
+            gt = report.load_ground_truth(ground_truth)
+        except InvalidInputError as exc:
+            raise InvalidInputError("--ground-truth", exc.problem) from None
+        try:
+            out_dir = prepare_out(out)  # refuses '' (it would mean the current folder)
+            lock = OutputLock.folder(out_dir, command=command).acquire()
+        except InvalidInputError as exc:
+            raise InvalidInputError("--out", exc.problem) from None
+    store = out_dir / STORE_NAME
     try:
-        if executor == "process":
-            for _ in range(workers or available_cores()):
-                pool.submit(warm_up, *WARM_UP)
-        from ..reproduce import StudySettings
-        from ..reproduce import reproduce as run
+        with user_errors():
+            if not resume:  # before any worker starts
+                from ..reproduce.study import _refuse_existing, run_name
 
-        settings = StudySettings.quick(seed) if quick else StudySettings(seed=seed)
-        settings = replace(settings, failures=failures)
-        with user_errors(), _progress_bars(console, sizes, settings.max_iterations) as progress:
-            summary = run(
-                out,
-                batch_sizes=sizes,
-                settings=settings,
-                workers=workers,
-                executor=pool,
-                resume=resume,
-                ground_truth=ground_truth,
-                progress=progress,
-                command="codesign-bo " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
-            )
+                try:
+                    _refuse_existing(store, [run_name(b) for b in sizes])
+                except InvalidInputError as exc:
+                    raise InvalidInputError("--out", exc.problem) from None
+        with interruptible(lambda: _saved(store) + f"; resume with: {resume_command()}") as stop:
+            with user_errors(), _dask_errors(executor, address):
+                # Start the workers first: they import torch and build the BAT model while
+                # this process imports the rest.
+                pool = make_executor(executor, workers, address, fast_exit=True)  # type: ignore[arg-type]
+            try:
+                if executor == "process":
+                    for _ in range(workers or available_cores()):
+                        pool.submit(warm_up, *WARM_UP)
+                from ..reproduce import StudySettings
+                from ..reproduce import reproduce as run
+
+                settings = StudySettings.quick(seed) if quick else StudySettings(seed=seed)
+                settings = replace(settings, failures=failures)
+                with (
+                    user_errors(),
+                    _progress_bars(console, sizes, settings.max_iterations, stop) as progress,
+                ):
+                    summary = run(
+                        out_dir,
+                        batch_sizes=sizes,
+                        settings=settings,
+                        workers=workers,
+                        executor=pool,
+                        resume=resume,
+                        ground_truth=ground_truth if gt is not None else None,
+                        progress=progress,
+                        command=command,
+                        lock=False,  # held above
+                    )
+            finally:
+                pool.shutdown(wait=True, cancel_futures=True)
+        _print_summary(summary, out_dir, console)
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-    _print_summary(summary, out, console)
+        lock.release()
+
+
+def _saved(store: Path) -> str:
+    """``12 finished evaluations are saved in D/runs.sqlite`` (read-only, never waits long)."""
+    import sqlite3
+
+    try:
+        con = sqlite3.connect(f"file:{store}?mode=ro", uri=True, timeout=0.3)
+        try:
+            (n,) = con.execute(
+                "SELECT COUNT(*) FROM evaluations WHERE state IN ('complete', 'failed')"
+            ).fetchone()
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return f"every finished evaluation is saved in {store}"
+    return f"{n} finished evaluation{'s' * (n != 1)} saved in {store}"
+
+
+@contextlib.contextmanager
+def _dask_errors(executor: str, address: str | None) -> Iterator[None]:
+    """A Dask scheduler that cannot be reached is a user error, not a traceback."""
+    from ..errors import InvalidInputError
+
+    if executor != "dask":
+        yield
+        return
+    try:
+        yield
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        if isinstance(exc, InvalidInputError):
+            raise
+        where = f"the scheduler at {address!r}" if address else "a local Dask cluster"
+        raise InvalidInputError(
+            "--address" if address else "--executor",
+            f"cannot connect to {where}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
+        ) from None
 
 
 @contextlib.contextmanager
 def _progress_bars(
-    console: Console, sizes: list[int], max_iterations: int
+    console: Console, sizes: list[int], max_iterations: int, stop: Interruption | None = None
 ) -> Iterator[Callable[[StudyProgress], None]]:
-    """One rich progress bar per study; yields the callback that updates them."""
+    """One rich progress bar per study; yields the callback that updates them.  On an
+    interruption the unfinished bars say so (never "done") and the display is stopped."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     with Progress(
@@ -131,8 +214,21 @@ def _progress_bars(
             for b in sizes
         }
 
+        finished: set[int] = set()
+
+        def interrupted() -> None:
+            for b in sizes:
+                if b not in finished:
+                    bars.update(tasks[b], flight="interrupted")
+            bars.stop()
+
+        if stop is not None:
+            stop.on_interrupt(interrupted)
+
         def update(st: StudyProgress) -> None:
             with st.lock:
+                if st.done:
+                    finished.add(st.batch_size)
                 flight = "done" if st.done else f"{st.in_flight} designs in flight"
                 bars.update(
                     tasks[st.batch_size],

@@ -33,6 +33,7 @@ from ..bo.optimizer import BatchBayesianOptimizer
 from ..bo.stopping import ConvergenceRule
 from ..errors import InvalidInputError
 from ..execution import make_executor
+from ..locking import OutputLock
 from ..space import Space
 from ..store import Store
 from ..store.records import EvaluationRecord, Window
@@ -343,12 +344,28 @@ class NestedCoDesign:
         t_start = time.perf_counter()
         times = {"select_s": 0.0, "evaluate_s": 0.0}
         store, own_store = self._open_store()
+        # one writer per store run: a second run of this name on this file is refused at once
+        run_lock = None
+        if store.path != ":memory:":
+            try:
+                run_lock = OutputLock.store_run(store.path, self.run_name).acquire()
+            except BaseException:
+                if own_store:
+                    store.close()
+                raise
         own_executor = not isinstance(self.executor, Executor)
-        executor = (
-            make_executor(self.executor, self.workers, self.address)  # type: ignore[arg-type]
-            if own_executor
-            else self.executor
-        )
+        try:
+            executor = (
+                make_executor(self.executor, self.workers, self.address)  # type: ignore[arg-type]
+                if own_executor
+                else self.executor
+            )
+        except BaseException:
+            if run_lock is not None:
+                run_lock.release()
+            if own_store:
+                store.close()
+            raise
         try:
             run = store.find_run(self.run_name)
             if run is not None and not resume:
@@ -403,6 +420,8 @@ class NestedCoDesign:
                 executor.shutdown(wait=True, cancel_futures=True)
             if own_store:
                 store.close()
+            if run_lock is not None:
+                run_lock.release()
 
     def _evaluate(
         self,

@@ -2,18 +2,22 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor
 from pathlib import Path
 from typing import Any
 
+from ..errors import InvalidInputError
+from ..locking import OutputLock
 from ..nested.codesign import CoDesignResult
 from .study import STORE_NAME, StudyProgress, StudySettings, run_studies
 
-__all__ = ["reproduce", "initial_and_final"]
+__all__ = ["reproduce", "initial_and_final", "prepare_out"]
 
 
 def initial_and_final(result: CoDesignResult) -> tuple[dict[str, Any], dict[str, Any]] | None:
@@ -45,6 +49,7 @@ def reproduce(
     ground_truth: str | Path | None = None,
     progress: Callable[[StudyProgress], None] | None = None,
     command: str = "",
+    lock: bool = True,
 ) -> dict[str, Any]:
     """Run the case study for each batch size and write every output into ``out_dir``.
 
@@ -54,13 +59,56 @@ def reproduce(
     window), ``summary.json``, ``table5.json``, ``meta.json``, ``report.html`` and the figures
     ``fig6_convergence.png``, ``fig7_inner_loop.png``, ``fig8_roll_error.png``,
     ``fig9_heading_error.png``, ``fig10_zenith.png``.
+
+    The ground truth is read and checked before any work.  With ``lock`` (default), the
+    folder is locked (:class:`~codesign_bo.locking.OutputLock`) for the whole run: a second
+    writer is refused at once; pass ``lock=False`` only when the caller holds that lock.
     """
+    from . import report
+
+    settings = settings if settings is not None else StudySettings()
+    gt = report.load_ground_truth(ground_truth)
+    out = prepare_out(out_dir)
+    with OutputLock.folder(out, command=command or None) if lock else contextlib.nullcontext():
+        return _reproduce(
+            out, batch_sizes, settings, workers, executor, address, resume, gt, progress, command
+        )
+
+
+def prepare_out(out_dir: str | Path) -> Path:
+    """Check that ``out_dir`` is (or can be made) a writable folder, and make it."""
+    if isinstance(out_dir, str) and not out_dir.strip():
+        raise InvalidInputError("out", "must be a folder name, got an empty string")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InvalidInputError("out", f"{str(out)!r} exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidInputError(
+            "out", f"cannot create {str(out)!r}: {exc.strerror or exc}"
+        ) from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise InvalidInputError("out", f"{str(out)!r} is not writable")
+    return out
+
+
+def _reproduce(
+    out: Path,
+    batch_sizes: Sequence[int],
+    settings: StudySettings,
+    workers: int | None,
+    executor: str | Executor,
+    address: str | None,
+    resume: bool,
+    gt: dict[str, Any] | None,
+    progress: Callable[[StudyProgress], None] | None,
+    command: str,
+) -> dict[str, Any]:
     from ..execution import make_executor
     from ..store import Store
     from . import figures, report
 
-    settings = settings if settings is not None else StudySettings()
-    out = Path(out_dir)
     t0 = time.perf_counter()
     own_pool = isinstance(executor, str)
     # the pool runs only this package's code, which leaves no file open: workers may exit fast
@@ -129,7 +177,6 @@ def reproduce(
     finally:
         if own_pool:
             pool.shutdown(wait=True, cancel_futures=True)
-    gt = report.load_ground_truth(ground_truth)
     gt_note = ""
     if gt is not None and (
         gt.get("settle_s") != settings.settle_s or gt.get("perform_s") != settings.perform_s

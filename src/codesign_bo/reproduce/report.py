@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import economics
+from ..errors import InvalidInputError
 from ..nested.codesign import CoDesignResult
 
 __all__ = ["GROUND_TRUTH", "load_ground_truth", "summarize", "table5", "write_html"]
@@ -19,11 +20,49 @@ GROUND_TRUTH = Path(__file__).resolve().parents[3] / "benchmarks" / "results" / 
 
 
 def load_ground_truth(path: str | Path | None = None) -> dict[str, Any] | None:
-    """The cached ground truth, or None when it is not there (an installed package)."""
-    p = Path(path) if path is not None else GROUND_TRUTH
+    """The ground truth in ``path`` (default: the cached one, None when it is not there),
+    read and checked: a JSON object whose ``optimum`` is an object with a finite number ``J``,
+    and ``settle_s``/``perform_s`` numbers when present.  Anything else is an
+    :class:`~codesign_bo.errors.InvalidInputError` naming the file and the problem.
+
+    >>> load_ground_truth("/no/such/file.json")
+    Traceback (most recent call last):
+    ...
+    codesign_bo.errors.InvalidInputError: ground_truth: /no/such/file.json: no such file
+    """
+    if path is None:
+        if not GROUND_TRUTH.is_file():
+            return None
+        p = GROUND_TRUTH
+    else:
+        p = Path(path)
+
+    def bad(problem: str) -> InvalidInputError:
+        return InvalidInputError("ground_truth", f"{p}: {problem}")
+
+    if not p.exists():
+        raise bad("no such file")
     if not p.is_file():
-        return None
-    return json.loads(p.read_text())
+        raise bad("is not a file")
+    try:
+        gt = json.loads(p.read_bytes())
+    except OSError as exc:
+        raise bad(f"cannot be read ({exc.strerror})") from None
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise bad(f"is not JSON ({exc})") from None
+    if not isinstance(gt, dict):
+        raise bad(f"must be a JSON object, got {type(gt).__name__}")
+    opt = gt.get("optimum")
+    if not isinstance(opt, dict):
+        raise bad("has no 'optimum' object")
+    j = opt.get("J")
+    if isinstance(j, bool) or not isinstance(j, int | float) or not math.isfinite(j):
+        raise bad(f"optimum.J must be a finite number, got {j!r}")
+    for key in ("settle_s", "perform_s"):
+        v = gt.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int | float)):
+            raise bad(f"{key} must be a number, got {v!r}")
+    return gt
 
 
 def summarize(

@@ -133,10 +133,16 @@ def build_study(
 
 
 def check_batch_sizes(batch_sizes: Sequence[int]) -> list[int]:
+    from ..bo.optimizer import MAX_BATCH_SIZE
+
     out: list[int] = []
     for b in batch_sizes:
         if isinstance(b, bool) or not isinstance(b, int) or b < 1:
             raise InvalidInputError("batch_sizes", f"must be positive integers, got {b!r}")
+        if b > MAX_BATCH_SIZE:
+            raise InvalidInputError(
+                "batch_sizes", f"{b} is more than the limit of {MAX_BATCH_SIZE} designs per batch"
+            )
         if b in out:
             raise InvalidInputError("batch_sizes", f"{b} is given twice")
         out.append(b)

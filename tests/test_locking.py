@@ -1,0 +1,91 @@
+"""One writer per output folder: OutputLock refuses a second holder at once, names the first,
+and takes over a lock whose holder died."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from codesign_bo.errors import InvalidInputError
+from codesign_bo.locking import LOCK_NAME, LockedError, OutputLock
+
+_HOLD = """
+import sys, time
+from codesign_bo.locking import OutputLock
+lock = OutputLock.folder(sys.argv[1], command="holder of the test").acquire()
+print("held", flush=True)
+time.sleep(600)
+"""
+
+
+def _holder(folder):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _HOLD, str(folder)], stdout=subprocess.PIPE, text=True, env=env
+    )
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_second_writer_is_refused_at_once_naming_the_holder(tmp_path):
+    proc = _holder(tmp_path)
+    try:
+        t = time.monotonic()
+        with pytest.raises(LockedError) as info:
+            OutputLock.folder(tmp_path, command="second").acquire()
+        assert time.monotonic() - t < 1.0  # refused, not waiting
+        err = info.value
+        assert err.field == "out" and err.holder["pid"] == proc.pid
+        assert f"process {proc.pid} on " in str(err) and "holder of the test" in str(err)
+        assert str(tmp_path) in str(err)
+        assert "\n" not in str(err)
+    finally:
+        proc.kill()
+        proc.wait()
+        proc.stdout.close()
+
+
+def test_a_lock_left_by_a_killed_process_is_taken_over(tmp_path):
+    proc = _holder(tmp_path)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    proc.stdout.close()
+    with OutputLock.folder(tmp_path, command="after the crash") as lock:
+        assert lock.previous is not None and lock.previous["pid"] == proc.pid
+        note = json.loads((tmp_path / LOCK_NAME).read_text())
+        assert note["pid"] == os.getpid() and note["command"] == "after the crash"
+    # a clean release empties the note: the next holder sees no previous one
+    assert (tmp_path / LOCK_NAME).read_text() == ""
+    with OutputLock.folder(tmp_path) as lock:
+        assert lock.previous is None
+
+
+def test_store_run_locks_are_per_run(tmp_path):
+    store = tmp_path / "runs.sqlite"
+    with OutputLock.store_run(store, "batch-1"):
+        with OutputLock.store_run(store, "batch-3"):  # another run of the same store: free
+            pass
+        with pytest.raises(LockedError) as info:
+            OutputLock.store_run(store, "batch-1").acquire()
+        assert info.value.field == "run"
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write into read-only folders")
+def test_a_read_only_folder_is_a_clear_error(tmp_path):
+    tmp_path.chmod(0o500)
+    try:
+        with pytest.raises(InvalidInputError, match="cannot create the lock file"):
+            OutputLock.folder(tmp_path).acquire()
+    finally:
+        tmp_path.chmod(0o700)
+
+
+def test_a_missing_folder_is_a_clear_error(tmp_path):
+    with pytest.raises(InvalidInputError, match="cannot create the lock file"):
+        OutputLock.folder(tmp_path / "missing").acquire()
