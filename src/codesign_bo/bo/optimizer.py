@@ -677,6 +677,49 @@ class BatchBayesianOptimizer:
         for m, r in zip(matches, reasons, strict=True):
             self._evals[m].status, self._evals[m].reason = "failed", str(r)  # type: ignore[index]
 
+    # ------------------------------------------------------------------ tell by id
+    def assign_ids(self, ids: Sequence[int]) -> None:
+        """Give the evaluations of the last batch asked the ids a store gave them.
+
+        After this, :meth:`tell_ids` and :meth:`tell_failed_ids` address them by those ids
+        (the journal of :mod:`codesign_bo.journal` keeps the optimizer and the store on one set
+        of ids, so no result is ever matched to a design by its coordinates).
+        """
+        last = [e for e in self._evals if e.iteration == self.iteration - 1]
+        if len(ids) != len(last):
+            raise InvalidInputError("ids", f"got {len(ids)} ids for a batch of {len(last)}")
+        taken = {e.id for e in self._evals if e.iteration != self.iteration - 1}
+        if len(set(ids)) != len(ids) or taken & set(ids):
+            raise InvalidInputError("ids", f"ids {list(ids)} are not distinct from the others")
+        for e, i in zip(last, ids, strict=True):
+            e.id = int(i)
+
+    def _by_id(self, ids: Sequence[int], field: str) -> list[int]:
+        """Positions of the pending evaluations with these ids (distinct), or an error."""
+        where = {e.id: i for i, e in enumerate(self._evals)}
+        out: list[int] = []
+        for j, id_ in enumerate(ids):
+            i = where.get(id_)
+            if i is None:
+                raise InvalidInputError(f"{field}[{j}]", f"no evaluation has id {id_!r}")
+            if self._evals[i].status != "pending" or i in out:
+                raise InvalidInputError(f"{field}[{j}]", f"evaluation {id_} was already told")
+            out.append(i)
+        return out
+
+    def tell_ids(self, ids: Sequence[int], costs: Sequence[float]) -> None:
+        """:meth:`tell` for evaluations named by id (see :meth:`assign_ids`)."""
+        costs_list = self._check_costs(ids, costs)
+        for i, c in zip(self._by_id(ids, "ids"), costs_list, strict=True):
+            self._evals[i].status, self._evals[i].cost = "complete", c
+
+    def tell_failed_ids(self, ids: Sequence[int], reasons: Sequence[str]) -> None:
+        """:meth:`tell_failed` for evaluations named by id (see :meth:`assign_ids`)."""
+        if len(reasons) != len(ids):
+            raise InvalidInputError("reasons", f"got {len(reasons)} reasons for {len(ids)} ids")
+        for i, r in zip(self._by_id(ids, "ids"), reasons, strict=True):
+            self._evals[i].status, self._evals[i].reason = "failed", str(r)
+
     @staticmethod
     def _check_costs(designs: Sequence[Any], costs: Sequence[float]) -> list[float]:
         if isinstance(costs, str | bytes) or not hasattr(costs, "__len__"):
@@ -762,7 +805,7 @@ class BatchBayesianOptimizer:
                 cost = self._check_costs([None], [cost])[0]
             evals.append(
                 Evaluation(
-                    i,
+                    int(h.get("id", i)),
                     int(h["iteration"]),
                     int(h.get("index", 0)),
                     self.space.validate(h["design"], field=f"history[{i}].design"),

@@ -33,6 +33,7 @@ from ..bo.optimizer import BatchBayesianOptimizer
 from ..bo.stopping import ConvergenceRule
 from ..errors import InvalidInputError
 from ..execution import make_executor
+from ..journal import Journal
 from ..space import Space
 from ..store import Store
 from ..store.records import EvaluationRecord, Window
@@ -40,7 +41,7 @@ from .inner import OnlineTuner
 from .protocols import Plant
 from .windows import WindowSchedule
 
-__all__ = ["CoDesignResult", "NestedCoDesign", "evaluate_design"]
+__all__ = ["CoDesignResult", "NestedCoDesign", "evaluate_design", "inner_tuner"]
 
 
 def plant_settings(plant: Any) -> Any:
@@ -65,6 +66,31 @@ def _seed_for(seed: int, iteration: int, index: int) -> int:
     return int(
         np.random.SeedSequence([int(seed), 1, int(iteration), int(index)]).generate_state(1)[0]
         % 2**31
+    )
+
+
+def inner_tuner(
+    control_space: Space,
+    schedule: WindowSchedule,
+    *,
+    seed: int,
+    iteration: int,
+    index: int,
+    convergence: ConvergenceRule,
+    max_windows: int | None = None,
+    max_restarts: int = 0,
+    keep_series_every: int = 0,
+) -> OnlineTuner:
+    """The inner loop of design ``index`` of batch ``iteration`` (its seed follows from the
+    run's ``seed``), the same for the automated loop and a lab campaign."""
+    return OnlineTuner(
+        control_space,
+        schedule,
+        convergence=convergence,
+        seed=_seed_for(seed, iteration, index),
+        max_windows=max_windows,
+        keep_series_every=keep_series_every,
+        max_restarts=max_restarts,
     )
 
 
@@ -274,14 +300,16 @@ class NestedCoDesign:
         return BatchBayesianOptimizer(self.plant_space, **self._optimizer_settings())
 
     def _tuner(self, iteration: int, index: int) -> OnlineTuner:
-        return OnlineTuner(
+        return inner_tuner(
             self.control_space,
             self.schedule,
+            seed=self.seed,
+            iteration=iteration,
+            index=index,
             convergence=self.inner_convergence,
-            seed=_seed_for(self.seed, iteration, index),
             max_windows=self.max_windows,
-            keep_series_every=self.keep_series_every,
             max_restarts=self.max_restarts,
+            keep_series_every=self.keep_series_every,
         )
 
     def config(self) -> dict[str, Any]:
@@ -312,30 +340,6 @@ class NestedCoDesign:
         Path(s).parent.mkdir(parents=True, exist_ok=True)
         return Store(s), True
 
-    def _history_from_store(self, store: Store, run_id: int) -> tuple[list[dict], list[dict]]:
-        batches = [b.diagnostics for b in store.batches(run_id)]
-        kinds = {b.get("iteration", i): b.get("kind", "penalized") for i, b in enumerate(batches)}
-        history = []
-        for e in store.evaluations(run_id):
-            state = e.state.value
-            cost = e.cost
-            if state == "running":
-                state = "pending"
-            if state == "failed" and self.failure_cost is not None:
-                state, cost = "complete", float(self.failure_cost)
-            history.append(
-                {
-                    "iteration": e.iteration,
-                    "index": e.index,
-                    "design": e.design,
-                    "kind": kinds.get(e.iteration, "penalized"),
-                    "status": state,
-                    "cost": cost,
-                    "reason": e.failure_reason or "",
-                }
-            )
-        return history, batches
-
     # ---------------------------------------------------------------- run
     def run(self, *, resume: bool = False, callbacks: Callbacks | None = None) -> CoDesignResult:
         """Run (or, with ``resume=True``, continue) the nested co-design to its stopping rule."""
@@ -359,7 +363,6 @@ class NestedCoDesign:
                 )
             if run is None:
                 run_id = store.create_run(self.run_name, self.config())
-                opt = self._new_optimizer()
             else:
                 run_id = run.id
                 if run.config != self.config():
@@ -369,32 +372,33 @@ class NestedCoDesign:
                         f"run {self.run_name!r} was made with other settings ({', '.join(diff)})",
                     )
                 store.requeue_running(run_id)
-                history, batches = self._history_from_store(store, run_id)
-                opt = BatchBayesianOptimizer.from_history(
-                    self.plant_space, history, batches=batches, **self._optimizer_settings()
-                )
+            journal = Journal.open(
+                store,
+                run_id,
+                self.plant_space,
+                self._optimizer_settings(),
+                failure_cost=self.failure_cost,
+            )
             while True:
-                todo = store.evaluations(run_id, state="pending")
+                todo = journal.pending()
                 if not todo:
-                    status = opt.status()
-                    if status.stop:
+                    if journal.status().stop:
                         break
                     t = time.perf_counter()
-                    designs = opt.ask_on(executor) if self.select_on_executor else opt.ask()
+                    asked = journal.ask(executor=executor if self.select_on_executor else None)
                     times["select_s"] += time.perf_counter() - t
-                    record = opt.batches[-1]
-                    store.add_batch(run_id, record["iteration"], designs, diagnostics=record)
-                    todo = store.evaluations(run_id, state="pending")
+                    todo = journal.pending()
                     if cb.on_batch:
-                        cb.on_batch(record["iteration"], designs)
+                        cb.on_batch(asked[0].iteration, [a.design for a in asked])
                 t = time.perf_counter()
-                self._evaluate(store, opt, todo, executor, cb)
+                self._evaluate(journal, todo, executor, cb)
                 times["evaluate_s"] += time.perf_counter() - t
                 if cb.on_iteration:
+                    opt = journal.optimizer
                     best = opt.best[1] if opt.n_complete else None
                     cb.on_iteration(todo[-1].iteration, best)
-            status = opt.status()
-            result = self._result(store, run_id, opt, status.converged, status.reason)
+            status = journal.status()
+            result = self._result(store, run_id, journal.optimizer, status.converged, status.reason)
             times["total_s"] = time.perf_counter() - t_start
             result.wall_time_s = times
             return result
@@ -406,15 +410,14 @@ class NestedCoDesign:
 
     def _evaluate(
         self,
-        store: Store,
-        opt: BatchBayesianOptimizer,
+        journal: Journal,
         todo: list[EvaluationRecord],
         executor: Executor,
         cb: Callbacks,
     ) -> None:
         futures: dict[Future, EvaluationRecord] = {}
         for e in todo:
-            store.mark_running(e.id)
+            journal.start(e.id)
             futures[
                 executor.submit(
                     evaluate_design, self.plant, e.design, self._tuner(e.iteration, e.index)
@@ -437,13 +440,11 @@ class NestedCoDesign:
                         "series": {},
                         "wall_time_s": None,
                     }
-                self._record(store, opt, e, out)
+                self._record(journal, e, out)
                 if cb.on_evaluation:
                     cb.on_evaluation(e, out)
 
-    def _record(
-        self, store: Store, opt: BatchBayesianOptimizer, e: EvaluationRecord, out: dict[str, Any]
-    ) -> None:
+    def _record(self, journal: Journal, e: EvaluationRecord, out: dict[str, Any]) -> None:
         windows = [
             Window(
                 k=w["k"],
@@ -459,7 +460,7 @@ class NestedCoDesign:
         cost = out.get("best_cost")
         ok = out.get("success") and cost is not None and math.isfinite(cost)
         if ok:
-            store.complete(
+            journal.complete(
                 e.id,
                 cost,
                 control_best=out["best_control"],
@@ -467,16 +468,11 @@ class NestedCoDesign:
                 wall_time_s=out.get("wall_time_s"),
                 windows=windows,
             )
-            opt.tell([e.design], [cost])
         else:
             reason = out.get("message") or "evaluation failed"
-            store.fail(
+            journal.fail(
                 e.id, reason, result=summary, wall_time_s=out.get("wall_time_s"), windows=windows
             )
-            if self.failure_cost is not None:
-                opt.tell([e.design], [float(self.failure_cost)])
-            else:
-                opt.tell_failed([e.design], reason)
 
     def _result(
         self, store: Store, run_id: int, opt: BatchBayesianOptimizer, converged: bool, reason: str

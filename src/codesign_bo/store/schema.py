@@ -3,10 +3,13 @@
 Version history:
 
 1. ``meta``, ``runs``, ``batches``, ``evaluations``, ``windows``.
+2. ``attempts``: the earlier, failed attempts of an evaluation put back to pending (a lab
+   campaign's ``retry``), each with its reason, result, times and windows, so a retry loses
+   nothing.
 
 Opening a store whose ``meta.schema_version`` is newer than :data:`SCHEMA_VERSION` (or not a
-version at all) raises :class:`SchemaVersionError`; a future version of this module upgrades
-older stores in :func:`ensure_schema`.
+version at all) raises :class:`SchemaVersionError`; an older store is upgraded in place by
+:func:`ensure_schema`, in one transaction (all of the upgrade or none of it).
 """
 
 from __future__ import annotations
@@ -18,11 +21,11 @@ from ..errors import InvalidInputError
 __all__ = ["SCHEMA_VERSION", "SchemaVersionError", "ensure_schema"]
 
 #: The schema version this code writes and understands.
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 APPLICATION = "codesign-bo store"
 
-DDL = """
+V1_DDL = """
 CREATE TABLE meta (
     key   TEXT PRIMARY KEY,
     value TEXT NOT NULL
@@ -74,6 +77,27 @@ CREATE TABLE windows (
 );
 """
 
+#: Version 2: the archive of failed attempts (see the module docstring).
+ATTEMPTS_DDL = """
+CREATE TABLE attempts (
+    evaluation_id  INTEGER NOT NULL REFERENCES evaluations(id),
+    attempt        INTEGER NOT NULL CHECK (attempt >= 0),
+    failure_reason TEXT NOT NULL,
+    result         TEXT,
+    started_at     TEXT,
+    finished_at    TEXT,
+    wall_time_s    REAL,
+    windows        TEXT NOT NULL,
+    retried_at     TEXT NOT NULL,
+    PRIMARY KEY (evaluation_id, attempt)
+);
+"""
+
+DDL = V1_DDL + ATTEMPTS_DDL
+
+#: What upgrades a store of version ``v`` to ``v + 1``.
+MIGRATIONS = {1: ATTEMPTS_DDL}
+
 
 class SchemaVersionError(InvalidInputError):
     """The file is not a codesign-bo store, or one of a schema version this code cannot read."""
@@ -87,30 +111,17 @@ def _tables(conn: sqlite3.Connection) -> set[str]:
     return {r[0] for r in rows}
 
 
-def ensure_schema(conn: sqlite3.Connection, where: str) -> None:
-    """Create the schema in an empty database, or check the version of an existing store.
+def _create(conn: sqlite3.Connection) -> None:
+    for statement in DDL.split(";"):
+        if statement.strip():
+            conn.execute(statement)
+    conn.executemany(
+        "INSERT INTO meta (key, value) VALUES (?, ?)",
+        [("schema_version", str(SCHEMA_VERSION)), ("application", APPLICATION)],
+    )
 
-    ``conn`` must be in autocommit mode (``isolation_level=None``); ``where`` names the store
-    in error messages.
-    """
-    conn.execute("BEGIN IMMEDIATE")
-    try:
-        tables = _tables(conn)
-        if not tables:
-            for statement in DDL.split(";"):
-                if statement.strip():
-                    conn.execute(statement)
-            conn.executemany(
-                "INSERT INTO meta (key, value) VALUES (?, ?)",
-                [("schema_version", str(SCHEMA_VERSION)), ("application", APPLICATION)],
-            )
-            conn.execute("COMMIT")
-            return
-        conn.execute("COMMIT")
-    except BaseException:
-        if conn.in_transaction:
-            conn.execute("ROLLBACK")
-        raise
+
+def _version(conn: sqlite3.Connection, tables: set[str], where: str) -> int:
     if "meta" not in tables:
         raise SchemaVersionError(
             f"{where} is an SQLite database but not a codesign-bo store (no meta table)"
@@ -129,3 +140,33 @@ def ensure_schema(conn: sqlite3.Connection, where: str) -> None:
         )
     if version < 1:
         raise SchemaVersionError(f"{where} has an unknown schema version {version}")
+    return version
+
+
+def ensure_schema(conn: sqlite3.Connection, where: str) -> None:
+    """Create the schema in an empty database, upgrade an older store, or refuse the file.
+
+    ``conn`` must be in autocommit mode (``isolation_level=None``); ``where`` names the store
+    in error messages.  Creation and each upgrade are one transaction.
+    """
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        tables = _tables(conn)
+        if not tables:
+            _create(conn)
+        else:
+            version = _version(conn, tables, where)
+            for v in range(version, SCHEMA_VERSION):
+                for statement in MIGRATIONS[v].split(";"):
+                    if statement.strip():
+                        conn.execute(statement)
+            if version < SCHEMA_VERSION:
+                conn.execute(
+                    "UPDATE meta SET value = ? WHERE key = 'schema_version'",
+                    (str(SCHEMA_VERSION),),
+                )
+        conn.execute("COMMIT")
+    except BaseException:
+        if conn.in_transaction:
+            conn.execute("ROLLBACK")
+        raise

@@ -137,6 +137,7 @@ class Store:
             if not parent.is_dir():
                 raise InvalidInputError("path", f"directory {str(parent)!r} does not exist")
         self._lock = threading.RLock()
+        self._depth = 0  # nesting of _write() inside transaction()
         try:
             conn = sqlite3.connect(
                 self.path,
@@ -224,12 +225,43 @@ class Store:
 
     @contextlib.contextmanager
     def _write(self) -> Iterator[sqlite3.Connection]:
-        """One atomic write transaction: commit on success, roll back on any exception."""
+        """One atomic write transaction: commit on success, roll back on any exception.
+
+        Inside :meth:`transaction` it joins the enclosing transaction instead.
+        """
         with self._lock:
             conn = self.conn
+            if self._depth:
+                self._depth += 1
+                try:
+                    yield conn
+                finally:
+                    self._depth -= 1
+                return
             conn.execute("BEGIN IMMEDIATE")
-            with conn:  # commits, or rolls back and re-raises
-                yield conn
+            self._depth = 1
+            try:
+                with conn:  # commits, or rolls back and re-raises
+                    yield conn
+            finally:
+                self._depth = 0
+
+    @contextlib.contextmanager
+    def transaction(self) -> Iterator[Store]:
+        """Hold the write lock: every read and write inside is one atomic transaction.
+
+        Other writers wait (up to :data:`BUSY_TIMEOUT_S`) until it ends; readers see the
+        state before it until it commits.  A campaign's ``suggest`` reads the books, chooses
+        a batch and records it inside one, so two at once cannot make two batches.
+
+        >>> s = Store.memory(); r = s.create_run("r")
+        >>> with s.transaction():
+        ...     _ = s.add_batch(r, 0, [{"x": 1.0}])
+        ...     s.counts(r)["pending"]
+        1
+        """
+        with self._write():
+            yield self
 
     def _read(self, sql: str, params: Sequence[Any] = ()) -> list[sqlite3.Row]:
         with self._lock:
@@ -584,6 +616,89 @@ class Store:
                 "result = ?, finished_at = ?, wall_time_s = ? WHERE id = ?",
                 (reason, result_text, ts, wall, evaluation_id),
             )
+
+    def retry(self, evaluation_id: int) -> int:
+        """Put a ``failed`` evaluation back to ``pending`` (a crashed flight to be flown again).
+
+        The failed attempt (reason, result, times, windows) is moved to the ``attempts``
+        archive in the same transaction, so nothing is lost; the evaluation starts again
+        with no windows.  Returns the number of the archived attempt (0 for the first).
+        Anything but a failed evaluation raises :class:`TransitionError`.
+
+        >>> s = Store.memory(); r = s.create_run("r"); (a,) = s.add_batch(r, 0, [{"x": 1.0}])
+        >>> s.fail(a, "slack tether"); s.retry(a), s.get_evaluation(a).state.value
+        (0, 'pending')
+        >>> [t["failure_reason"] for t in s.attempts(a)]
+        ['slack tether']
+        """
+        evaluation_id = _index(evaluation_id, "evaluation_id")
+        with self._write() as conn:
+            state, row = self._locked_state(conn, evaluation_id)
+            if state is not EvaluationState.FAILED:
+                raise TransitionError(
+                    evaluation_id, f"is {state.value}, not failed; only a failed design is retried"
+                )
+            windows = [
+                {
+                    "k": w[0],
+                    "control": _json.loads(w[1]),
+                    "cost": w[2],
+                    "success": bool(w[3]),
+                    "message": w[4],
+                    "info": _json.loads(w[5]),
+                }
+                for w in conn.execute(
+                    "SELECT k, control, cost, success, message, info FROM windows "
+                    "WHERE evaluation_id = ? ORDER BY k",
+                    (evaluation_id,),
+                )
+            ]
+            attempt = conn.execute(
+                "SELECT COUNT(*) FROM attempts WHERE evaluation_id = ?", (evaluation_id,)
+            ).fetchone()[0]
+            conn.execute(
+                "INSERT INTO attempts (evaluation_id, attempt, failure_reason, result, started_at, "
+                "finished_at, wall_time_s, windows, retried_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    evaluation_id,
+                    attempt,
+                    row["failure_reason"],
+                    row["result"],
+                    row["started_at"],
+                    row["finished_at"],
+                    row["wall_time_s"],
+                    _json.dumps(windows, field="windows", allow_nan=True),
+                    utc_now(),
+                ),
+            )
+            conn.execute("DELETE FROM windows WHERE evaluation_id = ?", (evaluation_id,))
+            conn.execute(
+                "UPDATE evaluations SET state = 'pending', cost = NULL, control_best = NULL, "
+                "result = NULL, failure_reason = NULL, started_at = NULL, finished_at = NULL, "
+                "wall_time_s = NULL WHERE id = ?",
+                (evaluation_id,),
+            )
+        return int(attempt)
+
+    def attempts(self, evaluation_id: int) -> list[dict[str, Any]]:
+        """The archived failed attempts of an evaluation (see :meth:`retry`), oldest first."""
+        self.get_evaluation(evaluation_id)
+        rows = self._read(
+            "SELECT * FROM attempts WHERE evaluation_id = ? ORDER BY attempt", (evaluation_id,)
+        )
+        return [
+            {
+                "attempt": r["attempt"],
+                "failure_reason": r["failure_reason"],
+                "result": _json.loads(r["result"]),
+                "started_at": r["started_at"],
+                "finished_at": r["finished_at"],
+                "wall_time_s": r["wall_time_s"],
+                "windows": _json.loads(r["windows"]),
+                "retried_at": r["retried_at"],
+            }
+            for r in rows
+        ]
 
     # --- windows --------------------------------------------------------------------
     @staticmethod

@@ -1,0 +1,209 @@
+"""The books of one co-design run: a store run bound to its outer optimizer.
+
+The automated loop (:class:`~codesign_bo.nested.codesign.NestedCoDesign`) and a lab campaign
+(:mod:`codesign_bo.campaign`) keep their books the same way, through a :class:`Journal`:
+
+* :meth:`Journal.ask` chooses a batch (local penalization, Algorithm 3) and records it with
+  its pending evaluations in one transaction; the designs come back with the store's ids;
+* results are told **by id** (:meth:`complete`, :meth:`fail`, :meth:`retry`), never found by
+  matching coordinates; the store is written first, then the optimizer, so a refused result
+  changes neither;
+* the optimizer and the store share one set of evaluation states (the store's ``running`` is
+  the optimizer's ``pending``), and :meth:`Journal.open` rebuilds the optimizer from the
+  stored rows and batch diagnostics (never from a pickle), asking exactly what the original
+  would have asked next.
+
+>>> from codesign_bo import Space
+>>> from codesign_bo.store import Store
+>>> store = Store.memory()
+>>> run = store.create_run("demo", {})
+>>> journal = Journal.open(store, run, Space({"x": (0.0, 1.0)}), {"batch_size": 2, "seed": 0})
+>>> first = journal.ask()                       # two Sobol designs, recorded as pending
+>>> [a.id for a in first], store.counts(run)["pending"]
+([1, 2], 2)
+>>> journal.complete(first[0].id, 0.5); journal.fail(first[1].id, "crashed")
+>>> again = Journal.open(store, run, Space({"x": (0.0, 1.0)}), {"batch_size": 2, "seed": 0})
+>>> again.optimizer.history == journal.optimizer.history   # rebuilt from the rows
+True
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from .bo.optimizer import BatchBayesianOptimizer
+from .bo.stopping import StopStatus
+from .space import Space
+from .store import EvaluationRecord, Store
+
+__all__ = ["Asked", "Journal", "optimizer_rows"]
+
+
+@dataclass(frozen=True)
+class Asked:
+    """A design of a batch with the store's id of its evaluation."""
+
+    id: int
+    iteration: int
+    index: int
+    design: dict[str, float]
+
+
+def optimizer_rows(
+    store: Store, run_id: int, failure_cost: float | None = None
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The optimizer's history rows and batch diagnostics of a stored run.
+
+    The store's ``running`` is the optimizer's ``pending``; with a ``failure_cost`` a failed
+    evaluation is told to the optimizer as complete with that cost.
+    """
+    batches = [b.diagnostics for b in store.batches(run_id)]
+    kinds = {b.get("iteration", i): b.get("kind", "penalized") for i, b in enumerate(batches)}
+    history = []
+    for e in store.evaluations(run_id):
+        state, cost = e.state.value, e.cost
+        if state == "running":
+            state = "pending"
+        if state == "failed" and failure_cost is not None:
+            state, cost = "complete", float(failure_cost)
+        history.append(
+            {
+                "id": e.id,
+                "iteration": e.iteration,
+                "index": e.index,
+                "design": e.design,
+                "kind": kinds.get(e.iteration, "penalized"),
+                "status": state,
+                "cost": cost,
+                "reason": e.failure_reason or "",
+            }
+        )
+    return history, batches
+
+
+class Journal:
+    """One run's store rows and its outer optimizer, kept in step (see the module docstring)."""
+
+    def __init__(
+        self,
+        store: Store,
+        run_id: int,
+        space: Space,
+        settings: Mapping[str, Any],
+        failure_cost: float | None = None,
+    ) -> None:
+        self.store = store
+        self.run_id = int(run_id)
+        self.space = space
+        self.settings = dict(settings)
+        self.failure_cost = failure_cost
+        self.optimizer: BatchBayesianOptimizer = self._rebuild()
+
+    @classmethod
+    def open(
+        cls,
+        store: Store,
+        run_id: int,
+        space: Space,
+        settings: Mapping[str, Any],
+        failure_cost: float | None = None,
+    ) -> Journal:
+        """The journal of a stored run, its optimizer rebuilt from the rows (``settings`` are
+        :class:`~codesign_bo.bo.optimizer.BatchBayesianOptimizer` keyword arguments)."""
+        return cls(store, run_id, space, settings, failure_cost)
+
+    def _rebuild(self) -> BatchBayesianOptimizer:
+        history, batches = optimizer_rows(self.store, self.run_id, self.failure_cost)
+        return BatchBayesianOptimizer.from_history(
+            self.space, history, batches=batches, **self.settings
+        )
+
+    def reload(self) -> None:
+        """Rebuild the optimizer from the store (after another process wrote to the run)."""
+        self.optimizer = self._rebuild()
+
+    @contextlib.contextmanager
+    def atomic(self) -> Iterator[Journal]:
+        """Everything inside is one store transaction, holding the write lock; the optimizer
+        is rebuilt from the rows when it starts and when it rolls back, so it always matches
+        what was committed."""
+        try:
+            with self.store.transaction():
+                self.reload()
+                yield self
+        except BaseException:
+            self.reload()
+            raise
+
+    # ------------------------------------------------------------------ views
+    def evaluations(self, state: str | list[str] | None = None) -> list[EvaluationRecord]:
+        """The run's evaluations in (iteration, index) order, optionally of some states."""
+        return self.store.evaluations(self.run_id, state=state)
+
+    def pending(self) -> list[EvaluationRecord]:
+        """Evaluations asked and not finished (``pending``, or ``running`` elsewhere)."""
+        return self.store.evaluations(self.run_id, state=["pending", "running"])
+
+    def status(self) -> StopStatus:
+        """The convergence rule (Eq. 24) and budgets applied to the finished iterations."""
+        return self.optimizer.status()
+
+    # ------------------------------------------------------------------ ask
+    def ask(self, n: int | None = None, executor: Any = None) -> list[Asked]:
+        """The next batch (``n`` designs, default the batch size), recorded as pending.
+
+        Pending designs are penalization centers.  With ``executor`` the batch is chosen on
+        it (:meth:`~codesign_bo.bo.optimizer.BatchBayesianOptimizer.ask_on`, identical).
+        The batch, its diagnostics and its evaluations are one transaction.
+        """
+        opt = self.optimizer
+        try:
+            designs = opt.ask(n) if executor is None else opt.ask_on(executor, n)
+            record = opt.batches[-1]
+            ids = self.store.add_batch(
+                self.run_id, record["iteration"], designs, diagnostics=record
+            )
+        except BaseException:
+            self.reload()
+            raise
+        opt.assign_ids(ids)
+        return [
+            Asked(i, record["iteration"], k, dict(d))
+            for k, (i, d) in enumerate(zip(ids, designs, strict=True))
+        ]
+
+    # ------------------------------------------------------------------ tell by id
+    def _known_pending(self, evaluation_id: int) -> bool:
+        return any(
+            e["id"] == evaluation_id and e["status"] == "pending" for e in self.optimizer.history
+        )
+
+    def start(self, evaluation_id: int) -> None:
+        """An evaluation starts running (the inner loop of its design began)."""
+        self.store.mark_running(evaluation_id)
+
+    def complete(self, evaluation_id: int, cost: float, **fields: Any) -> None:
+        """Record an evaluation's cost ``J`` (and ``control_best``, ``result``,
+        ``wall_time_s``, ``windows``, ``finished_at``): the store, then the optimizer."""
+        self.store.complete(evaluation_id, cost, **fields)
+        if self._known_pending(evaluation_id):
+            self.optimizer.tell_ids([evaluation_id], [float(cost)])
+
+    def fail(self, evaluation_id: int, reason: str, **fields: Any) -> None:
+        """Record that an evaluation failed, with its reason: the store, then the optimizer
+        (told the ``failure_cost`` when there is one, else as failed)."""
+        self.store.fail(evaluation_id, reason, **fields)
+        if self._known_pending(evaluation_id):
+            if self.failure_cost is not None:
+                self.optimizer.tell_ids([evaluation_id], [float(self.failure_cost)])
+            else:
+                self.optimizer.tell_failed_ids([evaluation_id], [reason])
+
+    def retry(self, evaluation_id: int) -> int:
+        """Put a failed evaluation back to pending (its failed attempt is archived)."""
+        attempt = self.store.retry(evaluation_id)
+        self.reload()
+        return attempt
