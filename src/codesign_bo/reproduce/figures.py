@@ -19,6 +19,7 @@ import numpy as np
 __all__ = [
     "fig6_convergence",
     "fig7_inner_loop",
+    "fig7_windows",
     "fig8_to_10",
     "render_fig7",
     "render_fig8_to_10",
@@ -44,16 +45,25 @@ def _save(plt, fig, path: Path) -> Path:  # noqa: ANN001
     return path
 
 
-def fig6_convergence(histories: Mapping[int, Sequence[Mapping[str, Any]]], path: Path) -> Path:
+def fig6_convergence(
+    histories: Mapping[int, Sequence[Mapping[str, Any]]],
+    path: Path,
+    plant: Sequence[tuple[str, str, float]] = _PLANT,
+    control: tuple[str, str] = ("theta_sp", "theta_sp* [deg]"),
+) -> Path:
     """Fig. 6: one column per batch size; rows x_cm - x_cb, A_H, theta_sp*, J per iteration.
 
     ``histories[b]`` are the evaluation rows of :attr:`CoDesignResult.history`.  Each line is
     one batch element (its index in the batch); failed evaluations are crosses on the plant
-    rows and absent from the others.
+    rows and absent from the others.  ``plant`` (name, axis label, scale) and ``control``
+    (name, axis label) choose the rows for another plant (a lab campaign's own parameters).
     """
     plt = _plt()
     sizes = sorted(histories)
-    fig, axes = plt.subplots(4, len(sizes), figsize=(4.2 * len(sizes), 9), squeeze=False)
+    n_rows = len(plant) + 2
+    fig, axes = plt.subplots(
+        n_rows, len(sizes), figsize=(4.2 * len(sizes), 2.25 * n_rows), squeeze=False
+    )
     for col, b in enumerate(sizes):
         rows = histories[b]
         n_idx = max((r["index"] for r in rows), default=0) + 1
@@ -62,7 +72,7 @@ def fig6_convergence(histories: Mapping[int, Sequence[Mapping[str, Any]]], path:
             it = np.array([r["iteration"] + 1 for r in mine])
             ok = np.array([r["state"] == "complete" for r in mine], dtype=bool)
             color = f"C{k}"
-            for row, (name, label, scale) in enumerate(_PLANT):
+            for row, (name, label, scale) in enumerate(plant):
                 v = np.array([r["design"][name] * scale for r in mine])
                 ax = axes[row][col]
                 ax.plot(it, v, "-", color=color, alpha=0.5, lw=1)
@@ -71,7 +81,7 @@ def fig6_convergence(histories: Mapping[int, Sequence[Mapping[str, Any]]], path:
                 ax.set_ylabel(label)
             th = np.array(
                 [
-                    (r.get("control_best") or {}).get("theta_sp", np.nan)
+                    (r.get("control_best") or {}).get(control[0], np.nan)
                     if r["state"] == "complete"
                     else np.nan
                     for r in mine
@@ -79,17 +89,17 @@ def fig6_convergence(histories: Mapping[int, Sequence[Mapping[str, Any]]], path:
                 dtype=float,
             )
             J = np.array([r["cost"] if r["state"] == "complete" else np.nan for r in mine], float)
-            axes[2][col].plot(it, th, "o-", color=color, ms=4)
-            axes[2][col].set_ylabel("theta_sp* [deg]")
-            axes[3][col].plot(it, J, "o-", color=color, ms=4)
-            axes[3][col].set_ylabel("J at theta_sp*")
+            axes[-2][col].plot(it, th, "o-", color=color, ms=4)
+            axes[-2][col].set_ylabel(control[1])
+            axes[-1][col].plot(it, J, "o-", color=color, ms=4)
+            axes[-1][col].set_ylabel(f"J at {control[0]}*")
         axes[0][col].set_title(f"batch size {b}")
         axes[0][col].legend(fontsize=7, loc="best")
-        axes[3][col].set_xlabel("outer iteration")
+        axes[-1][col].set_xlabel("outer iteration")
         finite = [r["cost"] for r in rows if r["state"] == "complete"]
         if finite:
             lo, hi = min(finite), np.percentile(finite, 90)
-            axes[3][col].set_ylim(lo - 0.05 * (hi - lo + 1e-9), hi + 0.3 * (hi - lo + 1e-9))
+            axes[-1][col].set_ylim(lo - 0.05 * (hi - lo + 1e-9), hi + 0.3 * (hi - lo + 1e-9))
     fig.suptitle("Fig. 6: plant parameters, control parameter and cost per iteration (x: failed)")
     return _save(plt, fig, path)
 
@@ -140,6 +150,34 @@ def fig7_inner_loop(trace: Mapping[str, np.ndarray], title: str, path: Path) -> 
     ax.set_ylabel("angle [deg]")
     ax.set_title(f"Fig. 7: inner loop, {title}")
     ax.legend(fontsize=8)
+    return _save(plt, fig, path)
+
+
+def fig7_windows(
+    windows: Sequence[Mapping[str, Any]],
+    window_s: float,
+    control: tuple[str, str],
+    title: str,
+    path: Path,
+) -> Path:
+    """Fig. 7 from a recorded window trace alone (a lab flight, no simulator to replay):
+    the setting held in each window (stairs) above the window's measured cost (x: failed)."""
+    plt = _plt()
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    k = np.array([w["k"] for w in windows], dtype=float)
+    u = np.array([w["control"][control[0]] for w in windows], dtype=float)
+    if k.size:
+        top.step(np.append(k, k[-1] + 1) * window_s, np.append(u, u[-1]), where="post", lw=1.6)
+    top.set_ylabel(control[1])
+    top.set_title(f"Fig. 7: inner loop, {title}")
+    ok = np.array([bool(w["success"]) for w in windows], dtype=bool)
+    J = np.array([w["cost"] if w["success"] else np.nan for w in windows], dtype=float)
+    bottom.plot((k[ok] + 0.5) * window_s, J[ok], "o-", ms=4, label="window cost J")
+    if (~ok).any():
+        bottom.plot((k[~ok] + 0.5) * window_s, np.zeros((~ok).sum()), "x", ms=7, label="failed")
+    bottom.set_xlabel("time [s]")
+    bottom.set_ylabel("J (performance period)")
+    bottom.legend(fontsize=8)
     return _save(plt, fig, path)
 
 

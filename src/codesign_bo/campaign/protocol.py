@@ -1,0 +1,207 @@
+"""The inner loop of one flight over a line-oriented JSON protocol (``campaign tune``).
+
+The tuner writes one line per window with the setting to hold::
+
+    {"window": 0, "control": {"theta_sp": 7.5}, "settle_s": 20.0, "perform_s": 40.0}
+
+and the lab answers that window with its measured performance-period cost, or a failure::
+
+    {"window": 0, "cost": 16.42}
+    {"window": 0, "failed": "slack tether at t = 31 s"}
+
+When the inner loop stops (Eq. 24, or the experiment's windows are used) the tuner writes::
+
+    {"done": true, "best_control": {"theta_sp": 12.3}, "best_cost": 15.97, "converged": true}
+
+An answer that is not JSON, answers another window, has unknown keys or a cost that is not a
+finite number is refused with one line on stderr and changes nothing: the tuner waits for a
+valid answer to the same window.  :class:`PipeSession` is the
+:class:`~codesign_bo.nested.protocols.Session` that speaks it, so the tuner code is the
+project's :class:`~codesign_bo.nested.inner.OnlineTuner`, not a copy.
+
+>>> parse_answer('{"window": 2, "cost": 1.5}', 2)
+(True, 1.5, '')
+>>> parse_answer('{"window": 1, "cost": 1.5}', 2)
+Traceback (most recent call last):
+...
+codesign_bo.campaign.protocol.ProtocolError: window: this answers window 1, but window 2 is being flown
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+from ..errors import InvalidInputError, StateError
+from ..nested.protocols import Session, WindowResult
+
+__all__ = [
+    "LabHungUp",
+    "PipeSession",
+    "ProtocolError",
+    "RecordingSession",
+    "ReplaySession",
+    "parse_answer",
+]
+
+_ANSWER_KEYS = {"window", "cost", "failed"}
+
+
+class ProtocolError(InvalidInputError):
+    """A line from the lab that the protocol does not accept (nothing is changed)."""
+
+
+class LabHungUp(StateError):
+    """The lab closed the pipe before answering a window (the committed windows are kept)."""
+
+
+def request_line(k: int, control: Mapping[str, float], settle_s: float, perform_s: float) -> str:
+    """The tuner's line for window ``k``."""
+    return json.dumps(
+        {"window": k, "control": dict(control), "settle_s": settle_s, "perform_s": perform_s}
+    )
+
+
+def done_line(
+    best_control: Mapping[str, float] | None, best_cost: float | None, converged: bool
+) -> str:
+    """The tuner's last line."""
+    return json.dumps(
+        {
+            "done": True,
+            "best_control": None if best_control is None else dict(best_control),
+            "best_cost": best_cost,
+            "converged": bool(converged),
+        }
+    )
+
+
+def parse_answer(line: str, k: int) -> tuple[bool, float, str]:
+    """Check the lab's answer to window ``k``: ``(success, cost, failure reason)``."""
+    try:
+        msg = json.loads(line)
+    except (json.JSONDecodeError, RecursionError):
+        raise ProtocolError("line", f"not JSON: {line.strip()[:80]!r}") from None
+    if not isinstance(msg, dict):
+        raise ProtocolError("line", f"expected a JSON object, got {line.strip()[:80]!r}")
+    unknown = sorted(set(msg) - _ANSWER_KEYS)
+    if unknown:
+        raise ProtocolError(unknown[0], "unknown key; an answer has window and cost (or failed)")
+    w = msg.get("window")
+    if isinstance(w, bool) or not isinstance(w, int):
+        raise ProtocolError("window", f"must be the integer window index {k}, got {w!r}")
+    if w != k:
+        raise ProtocolError("window", f"this answers window {w}, but window {k} is being flown")
+    if ("cost" in msg) == ("failed" in msg):
+        raise ProtocolError("line", 'give exactly one of "cost" or "failed"')
+    if "failed" in msg:
+        reason = msg["failed"]
+        if not isinstance(reason, str) or not reason.strip():
+            raise ProtocolError("failed", f"must be a non-empty reason, got {reason!r}")
+        return False, math.inf, reason
+    cost = msg["cost"]
+    if isinstance(cost, bool) or not isinstance(cost, int | float) or not math.isfinite(cost):
+        raise ProtocolError("cost", f"must be a finite number, got {cost!r}")
+    return True, float(cost), ""
+
+
+class PipeSession:
+    """A session whose windows are flown by the lab, asked and answered over lines.
+
+    ``readline`` returns the next line ('' at end of input), ``write`` sends one line,
+    ``complain`` reports a refused line.  Window numbers continue from ``first_k`` (the
+    windows already committed by an earlier, interrupted tuner).
+    """
+
+    def __init__(
+        self,
+        readline: Callable[[], str],
+        write: Callable[[str], None],
+        complain: Callable[[str], None],
+        first_k: int = 0,
+    ) -> None:
+        self.readline, self.write, self.complain = readline, write, complain
+        self.k = first_k
+
+    def run_window(
+        self, control: Mapping[str, float], settle_s: float, perform_s: float
+    ) -> WindowResult:
+        k = self.k
+        self.write(request_line(k, control, settle_s, perform_s))
+        while True:
+            line = self.readline()
+            if not line:
+                raise LabHungUp(f"the input ended before window {k} was answered")
+            if not line.strip():
+                continue
+            try:
+                ok, cost, reason = parse_answer(line, k)
+            except ProtocolError as exc:
+                self.complain(f"error: window {k}: {exc}")
+                continue
+            break
+        self.k += 1
+        return WindowResult(ok, cost, reason)
+
+    def close(self) -> None:
+        """The flight ends or is relaunched: nothing to release (the lab keeps the pipe)."""
+
+
+class RecordingSession:
+    """Wraps a session so that each window is committed (``commit(k, control, result)``)
+    before the tuner sees it; ``first_k`` is the number of windows committed before."""
+
+    def __init__(
+        self,
+        session: Session,
+        commit: Callable[[int, Mapping[str, float], WindowResult], None],
+        first_k: int = 0,
+    ) -> None:
+        self.session, self.commit, self.k = session, commit, first_k
+
+    def run_window(
+        self, control: Mapping[str, float], settle_s: float, perform_s: float
+    ) -> WindowResult:
+        result = self.session.run_window(control, settle_s, perform_s)
+        self.commit(self.k, control, result)
+        self.k += 1
+        return result
+
+    def close(self) -> None:
+        self.session.close()
+
+
+class ReplaySession:
+    """Serves the windows an interrupted tuner committed, then hands over to ``then``.
+
+    The tuner is deterministic (its seed and the told costs fix every setting), so a
+    restarted tuner asks for the committed settings again in order; each is checked against
+    the stored one, and the stored answer is replayed.  A mismatch is a
+    :class:`~codesign_bo.errors.StateError` (the stored windows are then not this tuner's).
+    """
+
+    def __init__(self, committed: Sequence[Any], then: Session) -> None:
+        self.queue = list(committed)
+        self.then = then
+        self.replayed = 0
+
+    def run_window(
+        self, control: Mapping[str, float], settle_s: float, perform_s: float
+    ) -> WindowResult:
+        if not self.queue:
+            return self.then.run_window(control, settle_s, perform_s)
+        w = self.queue.pop(0)
+        if dict(w.control) != dict(control):
+            raise StateError(
+                f"window {w.k} was committed with the setting {w.control}, but the tuner asks "
+                f"{dict(control)}: the stored windows do not belong to this tuner"
+            )
+        self.replayed += 1
+        if w.success:
+            return WindowResult(True, float(w.cost), w.message, info=dict(w.info))
+        return WindowResult(False, math.inf, w.message, info=dict(w.info))
+
+    def close(self) -> None:
+        """Relaunches and the end of the flight are the lab's; nothing to release."""

@@ -1,0 +1,250 @@
+"""``codesign-bo campaign ...``: a lab campaign, one command per step (see docs/campaigns.md).
+
+``init`` (space file), ``suggest`` (a batch as CSV), ``tune`` (one flight's inner loop as a
+JSON line protocol over stdin/stdout), ``record`` (results measured by hand), ``retry``,
+``status``, ``report`` and ``export``.  Every command is one or more SQLite transactions on
+the campaign file; a bad input is one ``error:`` line, exit 2, and changes nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import typer
+
+from . import app
+from ._common import user_errors
+
+campaign_app = typer.Typer(
+    name="campaign",
+    help="Lab campaigns: ask/tell co-design for real experiments (batches as CSV, the inner "
+    "loop over a pipe).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.add_typer(campaign_app, name="campaign")
+
+_DB = typer.Option(
+    Path("campaigns.sqlite"), "--db", help="The campaign file (several campaigns may share it)."
+)
+
+
+def _load(name: str, db: Path):  # noqa: ANN202 - the Campaign class is imported lazily
+    from ..campaign import Campaign
+
+    return Campaign.load(name, db=db)
+
+
+@campaign_app.command("init")
+def init(
+    name: str = typer.Argument(..., help="The campaign's name."),
+    space: Path = typer.Option(..., "--space", help="The space file (TOML)."),
+    batch_size: int = typer.Option(
+        None, "--batch-size", help="Plant designs per batch (overrides the space file)."
+    ),
+    db: Path = _DB,
+) -> None:
+    """Create a campaign from a space file (an existing one with the same settings is kept)."""
+    from ..campaign import Campaign
+
+    with user_errors():
+        if db.exists() and db.is_dir():
+            from ..errors import InvalidInputError
+
+            raise InvalidInputError("db", f"{str(db)!r} is a directory")
+        with Campaign.init(name, space, db=db, batch_size=batch_size) as c:
+            s = c.spec
+            typer.echo(
+                f"campaign {name!r} in {db}: {s.plant_space.dim} plant and "
+                f"{s.control_space.dim} control parameters, batch size {s.batch_size}, "
+                f"{s.n_windows} windows per flight; next: codesign-bo campaign suggest {name}"
+            )
+
+
+@campaign_app.command("suggest")
+def suggest(
+    name: str = typer.Argument(..., help="The campaign's name."),
+    out: Path = typer.Option(None, "--out", help="Write the batch CSV here (default: stdout)."),
+    more: int = typer.Option(
+        None, "--more", help="Ask for K extra designs beside the pending ones."
+    ),
+    db: Path = _DB,
+) -> None:
+    """The designs to build and fly: the pending batch, or a new one (CSV: id, parameters)."""
+    with user_errors():
+        if out is not None and out.is_dir():
+            from ..errors import InvalidInputError
+
+            raise InvalidInputError("out", f"{str(out)!r} is a directory")
+        with _load(name, db) as c:
+            designs = c.suggest(more=more)
+            if not designs:
+                st = c.status()
+                typer.echo(
+                    f"campaign {name!r} has stopped ({st['stop_reason']}); nothing to build. "
+                    f"See: codesign-bo campaign status {name}",
+                    err=True,
+                )
+                return
+            text = c.batch_csv(designs)
+        if out is None:
+            sys.stdout.write(text)
+            sys.stdout.flush()
+        else:
+            tmp = out.with_name(out.name + ".part")
+            tmp.write_text(text)
+            tmp.replace(out)
+        ids = ", ".join(str(a.id) for a in designs)
+        typer.echo(
+            f"{len(designs)} pending design(s) (ids {ids})" + (f" written to {out}" if out else ""),
+            err=True,
+        )
+
+
+@campaign_app.command("tune")
+def tune(
+    name: str = typer.Argument(..., help="The campaign's name."),
+    design: int = typer.Option(..., "--design", help="The id of the design being flown."),
+    db: Path = _DB,
+) -> None:
+    """The inner loop of one flight as JSON lines: a setting per window on stdout, the
+    measured cost (or failure) per window on stdin, then a done line."""
+    from ..campaign.protocol import LabHungUp, PipeSession
+    from ..errors import StateError
+
+    def write(line: str) -> None:
+        sys.stdout.write(line + "\n")
+        sys.stdout.flush()
+
+    def complain(line: str) -> None:
+        typer.echo(line, err=True)
+
+    with user_errors():
+        with _load(name, db) as c:
+            c.design(design)
+            pipe = PipeSession(sys.stdin.readline, write, complain)
+            # continue numbering after the windows an interrupted tuner committed
+            pipe.k = len(c.store.windows(design)) if not c.design(design).state.final else 0
+            try:
+                done = c.tune(design, pipe)
+            except LabHungUp as exc:
+                typer.echo(
+                    f"error: tune: {exc}; the {pipe.k} committed windows are kept, run "
+                    f"codesign-bo campaign tune {name} --design {design} to continue",
+                    err=True,
+                )
+                raise typer.Exit(code=1) from None
+            except StateError as exc:
+                typer.echo(f"error: tune: {exc}", err=True)
+                raise typer.Exit(code=2) from None
+        write(json.dumps(done))
+    extra = 0
+    for line in sys.stdin:
+        if line.strip():
+            extra += 1
+            complain(f"error: line: arrived after done and is ignored: {line.strip()[:80]!r}")
+    if extra:
+        raise typer.Exit(code=2)
+
+
+@campaign_app.command("record")
+def record(
+    name: str = typer.Argument(..., help="The campaign's name."),
+    results: Path = typer.Argument(..., help="CSV: id, cost [, control columns, status, reason]."),
+    db: Path = _DB,
+) -> None:
+    """Record results measured outside the tuner (all rows, or none on any mistake)."""
+    with user_errors():
+        with _load(name, db) as c:
+            ids = c.record_csv(results)
+            st = c.status()
+    typer.echo(
+        f"recorded {len(ids)} result(s); {st['designs']['pending'] + st['designs']['running']} "
+        f"design(s) pending; converged: {st['converged']}"
+    )
+
+
+@campaign_app.command("retry")
+def retry(
+    name: str = typer.Argument(..., help="The campaign's name."),
+    design: int = typer.Option(..., "--design", help="The id of the failed design."),
+    db: Path = _DB,
+) -> None:
+    """Put a failed design back as pending (its failed attempt is kept in the archive)."""
+    with user_errors():
+        with _load(name, db) as c:
+            attempt = c.retry(design)
+    typer.echo(f"design {design} is pending again (failed attempt {attempt + 1} archived)")
+
+
+@campaign_app.command("status")
+def status(
+    name: str = typer.Argument(..., help="The campaign's name."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    db: Path = _DB,
+) -> None:
+    """Batches, pending designs, the best design and setting, Eq. 24, the spend so far."""
+    with user_errors():
+        with _load(name, db) as c:
+            st = c.status()
+    if as_json:
+        typer.echo(json.dumps(st))
+        return
+    d = st["designs"]
+    typer.echo(
+        f"campaign {name!r}: {st['batches']} batch(es); {d['complete']} complete, "
+        f"{d['failed']} failed, {d['pending'] + d['running']} pending"
+    )
+    for p in st["pending"]:
+        typer.echo(
+            f"  pending {p['id']}: {p['design']}"
+            + ("  (flying)" if p["state"] == "running" else "")
+        )
+    b = st["best"]
+    if b:
+        typer.echo(
+            f"best: design {b['id']} {b['design']}, setting {b['control']}, J = {b['cost']:.6g}"
+        )
+    typer.echo(
+        f"Eq. 24: {'converged' if st['converged'] else 'not converged'} ({st['stop_reason']})"
+    )
+    typer.echo(f"spend so far (Eq. 50): ${st['spend_usd']:,.2f}")
+
+
+@campaign_app.command("report")
+def report(
+    name: str = typer.Argument(..., help="The campaign's name."),
+    out: Path = typer.Option(Path("campaign-report"), "--out", help="Output directory."),
+    design: int = typer.Option(None, "--design", help="Fig. 7 for this design (default: best)."),
+    db: Path = _DB,
+) -> None:
+    """Fig. 6 (convergence), Fig. 7 (one design's inner loop) and an HTML page."""
+    from ..campaign.report import write_report
+
+    with user_errors():
+        with _load(name, db) as c:
+            page = write_report(c, out, design)
+    typer.echo(f"report: {page}")
+
+
+@campaign_app.command("export")
+def export(
+    name: str = typer.Argument(..., help="The campaign's name."),
+    fmt: str = typer.Option("csv", "--format", help="csv or json."),
+    out: Path = typer.Option(None, "--out", help="Write here (default: stdout)."),
+    db: Path = _DB,
+) -> None:
+    """Every design, result and window (CSV: one row per window; JSON: nested)."""
+    from ..campaign.report import export_text
+
+    with user_errors():
+        with _load(name, db) as c:
+            text = export_text(c, fmt)
+    if out is None:
+        sys.stdout.write(text)
+    else:
+        out.write_text(text)
+        typer.echo(f"exported to {out}", err=True)
