@@ -15,11 +15,15 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from botorch.acquisition.analytic import LogExpectedImprovement
+from botorch.acquisition.analytic import (
+    LogExpectedImprovement,
+    _log_ei_helper,
+    _scaled_improvement,
+)
 from botorch.models.model import Model
 from scipy.stats import norm
 
-from .surrogate import marginals
+from .surrogate import GPPredictor, marginals
 
 __all__ = ["expected_improvement", "log_expected_improvement"]
 
@@ -48,6 +52,39 @@ class _MarginalsLogEI(LogExpectedImprovement):
     def __init__(self, model: Model, best_f: float) -> None:
         super().__init__(model=model, best_f=best_f, maximize=True)
         self.predictor = marginals(model)
+
+    @property
+    def has_gradients(self) -> bool:
+        """True if :meth:`value_and_grad` is available (a :class:`GPPredictor` with its kernel)."""
+        return isinstance(self.predictor, GPPredictor) and self.predictor.has_gradients
+
+    def value_and_grad(
+        self, X: torch.Tensor, min_var: float = 1e-12
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """log EI at ``X`` (``n x d``) and its gradient, in closed form (no autograd).
+
+        ``d log EI / du = Phi(u) / h(u)`` for ``h(u) = phi(u) + u Phi(u)`` (``log EI = log h(u)
+        + log sigma``, ``u = (mu - best) / sigma``), computed as ``exp(log Phi(u) - log h(u))``.
+        """
+        mean, var, dmean, dvar = self.predictor.with_gradients(X)
+        small = var < min_var
+        var = var.clamp_min(min_var)
+        dvar = torch.where(small.unsqueeze(-1), torch.zeros_like(dvar), dvar)
+        sigma = var.sqrt()
+        dsigma = dvar / (2.0 * sigma).unsqueeze(-1)
+        u = _scaled_improvement(mean, sigma, self.best_f, self.maximize)
+        log_h = _log_ei_helper(u)
+        du = (dmean - u.unsqueeze(-1) * dsigma) / sigma.unsqueeze(-1)
+        dlogh = torch.exp(torch.special.log_ndtr(u) - log_h)
+        value = log_h + sigma.log()
+        return value, dlogh.unsqueeze(-1) * du + dsigma / sigma.unsqueeze(-1)
+
+    def forward(self, X: torch.Tensor) -> torch.Tensor:
+        """BoTorch's ``LogExpectedImprovement.forward`` (``b x 1 x d`` -> ``b``), without its
+        per-call shape decorators: the same log EI, computed the same way."""
+        mean, sigma = self._mean_and_sigma(X)
+        u = _scaled_improvement(mean, sigma, self.best_f, self.maximize)
+        return (_log_ei_helper(u) + sigma.log()).squeeze(-1)
 
     def _mean_and_sigma(
         self, X: torch.Tensor, compute_sigma: bool = True, min_var: float = 1e-12

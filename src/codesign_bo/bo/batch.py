@@ -42,6 +42,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import torch
 from botorch.acquisition import AcquisitionFunction
 from botorch.models.model import Model
@@ -62,6 +63,7 @@ __all__ = [
     "fit_surrogate",
     "is_new",
     "local_penalization",
+    "maximize_from_starts",
     "qlognei",
     "random_batch",
     "space_filling",
@@ -224,6 +226,42 @@ def _guard(
     return x, val, torch.cat([taken, x[None]])
 
 
+def maximize_from_starts(
+    value_and_grad: Callable[[Tensor], tuple[Tensor, Tensor]],
+    starts: Tensor,
+    maxiter: int = 100,
+    factr: float = 1e8,
+) -> tuple[Tensor, Tensor]:
+    """Maximize an acquisition over the unit cube by L-BFGS-B from ``starts`` (``k x d``).
+
+    ``value_and_grad(X)`` returns the values (``k``) and gradients (``k x d``) at ``k`` points.
+    The starts run together, as one L-BFGS-B problem whose objective is the sum of their
+    (independent) values -- what ``optimize_acqf`` does with ``batch_initial_conditions``, with
+    the gradient in closed form instead of by autograd.  Returns the best point and its value.
+    """
+    from scipy.optimize import minimize
+
+    k, d = starts.shape
+
+    def neg(x: np.ndarray) -> tuple[float, np.ndarray]:
+        X = torch.from_numpy(x.reshape(k, d))
+        v, g = value_and_grad(X)
+        return -float(v.sum()), -g.reshape(-1).numpy().astype(np.float64)
+
+    res = minimize(
+        neg,
+        starts.reshape(-1).numpy().astype(np.float64),
+        jac=True,
+        method="L-BFGS-B",
+        bounds=[(0.0, 1.0)] * (k * d),
+        options={"maxiter": maxiter, "ftol": factr * np.finfo(float).eps},
+    )
+    X = torch.from_numpy(np.clip(res.x, 0.0, 1.0).reshape(k, d))
+    values, _ = value_and_grad(X)
+    i = int(values.argmax())
+    return X[i].clone(), values[i]
+
+
 def _bounds(d: int) -> Tensor:
     return torch.stack([torch.zeros(d), torch.ones(d)]).to(torch.float64)
 
@@ -250,14 +288,15 @@ def local_penalization(problem: BatchProblem, n: int, seed: int) -> BatchChoice:
         diag["pending_radii"] = acq.radii.tolist()
     else:
         acq = _pen.LocalPenalization(model, base, L=1.0, M=M)  # no centers: plain log EI
-    raw = _pen.sobol(d, problem.raw_samples, seed).unsqueeze(-2)
-    with torch.no_grad():
-        raw_base = base(raw)
-    grid = grid_base = None
+    grid = grid_base = raw = raw_base = None
     if d == 1:
         grid = torch.linspace(0.0, 1.0, GRID_1D + 1, dtype=torch.float64).reshape(-1, 1, 1)
         with torch.no_grad():
             grid_base = base(grid)
+    else:
+        raw = _pen.sobol(d, problem.raw_samples, seed).unsqueeze(-2)
+        with torch.no_grad():
+            raw_base = base(raw)
     taken = problem.taken
     chosen: list[Tensor] = []
     for k in range(n):
@@ -272,16 +311,19 @@ def local_penalization(problem: BatchProblem, n: int, seed: int) -> BatchChoice:
             with torch.no_grad():
                 raw_vals = raw_base + acq.log_penalty(raw)
             starts = raw[torch.topk(raw_vals, k=min(problem.num_restarts, len(raw))).indices]
-            cand, val = optimize_acqf(
-                acq,
-                bounds=_bounds(d),
-                q=1,
-                num_restarts=len(starts),
-                batch_initial_conditions=starts,
-                options={"maxiter": 100, "factr": 1e8},
-                retry_on_optimization_warning=False,
-            )
-            x = cand.detach().reshape(-1).clamp(0.0, 1.0)
+            if acq.has_gradients:
+                x, val = maximize_from_starts(acq.value_and_grad, starts.squeeze(-2))
+            else:
+                cand, val = optimize_acqf(
+                    acq,
+                    bounds=_bounds(d),
+                    q=1,
+                    num_restarts=len(starts),
+                    batch_initial_conditions=starts,
+                    options={"maxiter": 100, "factr": 1e8},
+                    retry_on_optimization_warning=False,
+                )
+                x = cand.detach().reshape(-1).clamp(0.0, 1.0)
         x, val, taken = _guard(chosen, x, val, taken, problem, acq, seed + k)
         diag["log_acquisition"].append(float(val))
     X_new = torch.stack(chosen)

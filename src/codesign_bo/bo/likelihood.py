@@ -49,6 +49,7 @@ __all__ = [
     "FAST_FIT_MAX_N",
     "MLLProblem",
     "NotPositiveDefinite",
+    "cached_problem",
     "fit_fast",
     "one_blas_thread",
     "problem_of",
@@ -170,7 +171,14 @@ class MLLProblem:
                 i += p.size
             else:
                 raw = p.fixed_raw  # type: ignore[assignment]
-            if p.softplus:
+            if p.softplus and raw.size == 1:  # the common case, in scalar arithmetic
+                r0 = float(raw[0])
+                if r0 > 20.0:
+                    v, s = np.array([r0 + p.lower]), np.ones(1)
+                else:
+                    v = np.array([math.log1p(math.exp(r0)) + p.lower])
+                    s = np.array([1.0 / (1.0 + math.exp(-r0))])
+            elif p.softplus:
                 v, s = _softplus(raw)
                 v = v + p.lower
             else:
@@ -205,16 +213,21 @@ class MLLProblem:
         alpha, _ = lapack.dpotrs(L, resid, lower=1)
         logdet = 2.0 * np.log(np.diag(L)).sum()
         value = -0.5 * float(resid @ alpha) - 0.5 * logdet - 0.5 * n * _LOG_2PI
-        Kinv, _ = lapack.dpotri(L, lower=1)
-        Kinv = np.tril(Kinv) + np.tril(Kinv, -1).T
-        W = np.outer(alpha, alpha) - Kinv
+        # K^-1 from the factor: LAPACK fills the lower triangle (the upper stays 0, as L's).
+        # Every use below is a sum against a symmetric matrix, so the strict lower triangle
+        # counted twice stands for the whole: W is alpha alpha^T - K^-1 in that sense.
+        Kinv_low, _ = lapack.dpotri(L, lower=1)
+        diag = np.diag(Kinv_low).copy()
+        Kinv_w = 2.0 * Kinv_low
+        Kinv_w[np.diag_indices(n)] = diag
+        W = np.outer(alpha, alpha) - Kinv_w
         grads: dict[str, np.ndarray] = {
-            "noise": np.array([0.5 * np.trace(W)]),
+            "noise": np.array([0.5 * (float(alpha @ alpha) - diag.sum())]),
             "constant": np.array([alpha.sum()]),
             "outputscale": np.array([0.5 * float((W * Kb).sum())]),
             "lengthscale": 0.5
             * float(os_[0])
-            * np.einsum("jk,jki->i", W * dKb, D2, optimize=False)
+            * ((W * dKb).reshape(-1) @ D2.reshape(n * n, -1))
             / ls,
         }
         for role, loc, var, log_scale in self.priors:  # log-normal: Normal(log x) - log x
@@ -331,6 +344,17 @@ def problem_of(model: Any) -> MLLProblem | None:
     )
 
 
+def cached_problem(model: Any) -> MLLProblem | None:
+    """:func:`problem_of`, kept on the model while its training data are the same tensors."""
+    key = (id(model.train_inputs[0]), id(model.train_targets))
+    cached = getattr(model, "_codesign_mll_problem", None)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    problem = problem_of(model)
+    object.__setattr__(model, "_codesign_mll_problem", (key, problem))
+    return problem
+
+
 def fit_fast(model: Any, options: dict[str, Any] | None = None) -> bool:
     """Maximize the MLL by SciPy's L-BFGS-B from the model's current values; load it on success.
 
@@ -341,7 +365,7 @@ def fit_fast(model: Any, options: dict[str, Any] | None = None) -> bool:
     (not reaching its iteration limits): the caller then uses GPyTorch's fit, as BoTorch would
     retry.
     """
-    problem = problem_of(model)
+    problem = cached_problem(model)
     if problem is None or problem.n > FAST_FIT_MAX_N:
         return False
     theta0 = problem.theta()

@@ -208,6 +208,7 @@ class LocalPenalization(AcquisitionFunction):
         if not (L > 0 and math.isfinite(L)):
             raise ValueError(f"Lipschitz constant must be positive and finite, got {L}")
         self.base = base
+        self._marginals = None
         self.L = float(L)
         self.M = float(M)
         self.set_X_pending(X_pending)
@@ -223,9 +224,10 @@ class LocalPenalization(AcquisitionFunction):
             return
         X_pending = X_pending.detach().to(torch.float64).reshape(-1, X_pending.shape[-1])
         with torch.no_grad():
-            post = self.model.posterior(X_pending.unsqueeze(-2))
-            mu = post.mean.reshape(-1)
-            sigma = post.variance.clamp_min(0.0).sqrt().reshape(-1)
+            if self._marginals is None:
+                self._marginals = marginals(self.model)  # factored once per batch
+            mu, var = self._marginals(X_pending)
+            sigma = var.clamp_min(0.0).sqrt()
         self.X_pending = X_pending
         self.mu_pending = mu
         self.sigma_pending = sigma
@@ -240,6 +242,28 @@ class LocalPenalization(AcquisitionFunction):
         dist = (diff.pow(2).sum(-1) + DISTANCE_EPS**2).sqrt()  # b x 1 x m
         z = (dist - self.radii) / self.widths
         return torch.special.log_ndtr(z).sum(dim=(-1, -2))
+
+    @property
+    def has_gradients(self) -> bool:
+        """True if :meth:`value_and_grad` is available (the base acquisition has it)."""
+        return bool(getattr(self.base, "has_gradients", False))
+
+    def value_and_grad(self, X: Tensor) -> tuple[Tensor, Tensor]:
+        """The acquisition at ``X`` (``n x d``) and its gradient in closed form (no autograd).
+
+        ``d log Phi(z_j) / dp = phi(z_j) / Phi(z_j) / s_j (p - p_j) / ||p - p_j||``.
+        """
+        value, grad = self.base.value_and_grad(X)
+        if self.X_pending is None:
+            return value, grad
+        with torch.no_grad():
+            diff = X.unsqueeze(-2) - self.X_pending  # n x m x d
+            dist = (diff.pow(2).sum(-1) + DISTANCE_EPS**2).sqrt()
+            z = (dist - self.radii) / self.widths
+            log_cdf = torch.special.log_ndtr(z)
+            mills = torch.exp(-0.5 * z * z - 0.5 * math.log(2 * math.pi) - log_cdf)
+            coef = mills / self.widths / dist  # n x m
+            return value + log_cdf.sum(-1), grad + (coef.unsqueeze(-1) * diff).sum(-2)
 
     def forward(self, X: Tensor) -> Tensor:
         if X.shape[-2] != 1:

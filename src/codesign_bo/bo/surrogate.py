@@ -16,6 +16,7 @@ A BoTorch :class:`~botorch.models.SingleTaskGP` with
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Mapping
 from typing import Literal
@@ -33,7 +34,7 @@ from gpytorch.mlls import ExactMarginalLogLikelihood
 from linear_operator.utils.cholesky import psd_safe_cholesky
 
 from ..errors import InvalidInputError
-from .likelihood import NotPositiveDefinite, fit_fast, one_blas_thread, problem_of
+from .likelihood import NotPositiveDefinite, cached_problem, fit_fast, one_blas_thread
 
 __all__ = [
     "FitMethod",
@@ -175,7 +176,7 @@ def log_marginal_likelihood(model: SingleTaskGP, *, exact_gpytorch: bool = False
     ``exact_gpytorch=True``) by GPyTorch's ``ExactMarginalLogLikelihood``; the two agree to
     about 1e-12 (``tests/test_likelihood.py``).
     """
-    problem = None if exact_gpytorch else problem_of(model)
+    problem = None if exact_gpytorch else cached_problem(model)
     if problem is not None:
         try:
             with one_blas_thread():
@@ -235,6 +236,7 @@ class GPPredictor:
                 "transform and no input transform, as fit_gp makes",
             )
         self.kernel = model.covar_module
+        self._direct = _direct_kernel(model.covar_module)
         with torch.no_grad():
             self.train_X = model.train_inputs[0].detach()
             y = model.train_targets.detach()
@@ -249,6 +251,8 @@ class GPPredictor:
             self.shift = tf.means.detach().reshape(())
 
     def _k(self, a: torch.Tensor, b: torch.Tensor, diag: bool = False) -> torch.Tensor:
+        if self._direct is not None:
+            return self._direct(a, b, diag)
         k = self.kernel.forward(a, b, diag=diag)
         return k.to_dense() if hasattr(k, "to_dense") else k
 
@@ -268,6 +272,95 @@ class GPPredictor:
         var = (prior - v.pow(2).sum(0)).clamp_min(0.0)
         shape = X.shape[:-1]
         return (mu * self.scale + self.shift).reshape(shape), (var * self.scale**2).reshape(shape)
+
+    @property
+    def has_gradients(self) -> bool:
+        """True if :meth:`with_gradients` is available (the SE and Matérn 5/2 kernels)."""
+        return self._direct is not None
+
+    def with_gradients(
+        self, X: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Mean, variance and their gradients in ``X`` (``n x d``), in closed form (no autograd).
+
+        ``grad mu = sum_i alpha_i grad k(p, p_i)`` and ``grad sigma^2 = -2 sum_i
+        (K^-1 k(P, p))_i grad k(p, p_i)``, with ``grad k = -k'(r) (p - p_i) / Lambda^2``; the
+        same numbers as autograd through :meth:`__call__`, several times cheaper.
+        """
+        kern = self._direct
+        os_, ls = kern.outputscale, kern.lengthscale
+        with torch.no_grad():
+            diff = X.unsqueeze(-2) - self.train_X  # n x m x d
+            scaled = diff / (ls * ls)
+            d2 = (diff * scaled).sum(-1)
+            if kern.matern:
+                r = d2.clamp_min(1e-30).sqrt()
+                e = torch.exp(-math.sqrt(5.0) * r)
+                k = os_ * (1.0 + math.sqrt(5.0) * r + (5.0 / 3.0) * d2) * e
+                slope = os_ * (5.0 / 3.0) * (1.0 + math.sqrt(5.0) * r) * e
+            else:
+                k = os_ * torch.exp(-0.5 * d2)
+                slope = k
+            dk = -slope.unsqueeze(-1) * scaled  # n x m x d
+            mu = self.constant + (k @ self.alpha).squeeze(-1)
+            dmu = (dk * self.alpha.reshape(1, -1, 1)).sum(-2)
+            v = torch.linalg.solve_triangular(self.chol, k.mT, upper=False)
+            w = torch.linalg.solve_triangular(self.chol.mT, v, upper=True)  # K^-1 k, m x n
+            var = os_ - v.pow(2).sum(0)
+            dvar = -2.0 * (dk * w.mT.unsqueeze(-1)).sum(-2)
+            negative = var < 0
+            var = var.clamp_min(0.0)
+            dvar = torch.where(negative.unsqueeze(-1), torch.zeros_like(dvar), dvar)
+            s2 = self.scale**2
+            return mu * self.scale + self.shift, var * s2, dmu * self.scale, dvar * s2
+
+
+def _direct_kernel(covar: object):
+    """The scaled SE / Matérn 5/2 ARD kernel of :func:`fit_gp` as plain torch arithmetic.
+
+    The same function GPyTorch's kernel modules evaluate (``s0^2 exp(-r^2 / 2)`` and
+    ``s0^2 (1 + sqrt5 r + 5/3 r^2) exp(-sqrt5 r)`` with ``r`` the lengthscale-scaled distance),
+    without their per-call module and lazy-tensor machinery, which dominates the cost of an
+    acquisition evaluation on tens of points; differentiable in the inputs (twice for SE).
+    ``None`` for any other kernel (then GPyTorch's is used).
+    """
+    from gpytorch.kernels import MaternKernel, RBFKernel
+
+    if type(covar) is not ScaleKernel:
+        return None
+    base = covar.base_kernel
+    if type(base) not in (RBFKernel, MaternKernel) or base.active_dims is not None:
+        return None
+    if type(base) is MaternKernel and base.nu != 2.5:
+        return None
+    if base.lengthscale.ndim != 2 or base.lengthscale.shape[0] != 1:
+        return None
+    return _DirectKernel(
+        covar.outputscale.detach().reshape(()),
+        base.lengthscale.detach().reshape(-1),
+        type(base) is MaternKernel,
+    )
+
+
+class _DirectKernel:
+    """``k(a, b)`` of a scaled SE (``matern=False``) or Matérn 5/2 ARD kernel, plain torch."""
+
+    def __init__(self, outputscale: torch.Tensor, lengthscale: torch.Tensor, matern: bool):
+        self.outputscale, self.lengthscale, self.matern = outputscale, lengthscale, matern
+
+    def __call__(self, a: torch.Tensor, b: torch.Tensor, diag: bool = False) -> torch.Tensor:
+        if diag:
+            return self.outputscale.expand(a.shape[:-1])
+        za, zb = a / self.lengthscale, b / self.lengthscale
+        d2 = (za.unsqueeze(-2) - zb.unsqueeze(-3)).pow(2).sum(-1)
+        if not self.matern:
+            return self.outputscale * torch.exp(-0.5 * d2)
+        r = d2.clamp_min(1e-30).sqrt()
+        return (
+            self.outputscale
+            * (1.0 + math.sqrt(5.0) * r + (5.0 / 3.0) * d2)
+            * torch.exp(-math.sqrt(5.0) * r)
+        )
 
 
 class _PosteriorMarginals:

@@ -1,0 +1,298 @@
+"""The GP engine's speed, as ratios against baselines run in this same invocation, one thread.
+
+    python benchmarks/gp_engine.py                  # all parts
+    python benchmarks/gp_engine.py --parts inner --seeds 5
+
+Parts:
+
+* ``inner`` -- one inner-loop BO step: 1-D control, 2 to 20 windows (``BatchBayesianOptimizer(
+  ..., batch_size=1).ask()``), against BoTorch's default path on the same data
+  (``SingleTaskGP`` + ``fit_gpytorch_mll`` + ``optimize_acqf`` with ``LogExpectedImprovement``,
+  the same 6 restarts from 256 raw samples as ours) and against our engine with GPyTorch's fit
+  (the engine before the closed-form fit).
+* ``batch`` -- local-penalization batches of 4, fit included: Branin (2 + 10 x 4 evaluations,
+  median time per ask and median final regret) and Hartmann-6, each also with GPyTorch's fit.
+* ``crossover`` -- one cold fit, closed form vs ``fit_gpytorch_mll``, against n (d = 3).
+* ``backends`` -- one evaluation of the MLL and its gradient: NumPy/LAPACK (the engine's),
+  plain torch without autograd, GPyTorch with autograd.
+
+Results go to ``benchmarks/results/gp_engine.json``.  Absolute times depend on the machine's
+load; the ratios are measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import time
+import warnings
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from codesign_bo import BatchBayesianOptimizer, Space
+from codesign_bo.benchmarks import get_problem
+from codesign_bo.bo import likelihood as LK
+from codesign_bo.bo.surrogate import build_gp, fit_gp
+
+OUT = Path(__file__).parent / "results" / "gp_engine.json"
+
+
+@contextmanager
+def gpytorch_fit():
+    """Our engine with every fit by fit_gpytorch_mll (as before the closed-form fit)."""
+    saved = LK.FAST_FIT_MAX_N
+    LK.FAST_FIT_MAX_N = 0
+    try:
+        yield
+    finally:
+        LK.FAST_FIT_MAX_N = saved
+
+
+def inner_cost(d: dict[str, float]) -> float:
+    u = d["u"]
+    return (u - 0.3) ** 2 + 0.05 * math.sin(12 * u)
+
+
+def botorch_default_step(X: torch.Tensor, costs: list[float]) -> torch.Tensor:
+    from botorch.acquisition.analytic import LogExpectedImprovement
+    from botorch.fit import fit_gpytorch_mll
+    from botorch.models import SingleTaskGP
+    from botorch.models.transforms import Standardize
+    from botorch.optim import optimize_acqf
+    from gpytorch.mlls import ExactMarginalLogLikelihood
+
+    Y = -torch.tensor(costs, dtype=torch.float64).unsqueeze(-1)
+    model = SingleTaskGP(X, Y, outcome_transform=Standardize(m=1))
+    fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model))
+    acq = LogExpectedImprovement(model, best_f=Y.max())
+    bounds = torch.tensor([[0.0], [1.0]], dtype=torch.float64)
+    cand, _ = optimize_acqf(acq, bounds=bounds, q=1, num_restarts=6, raw_samples=256)
+    return cand
+
+
+def part_inner(seeds: int) -> dict:
+    space = Space({"u": (0.0, 1.0)})
+    ours, old, base = [], [], []
+    for seed in range(seeds):
+        opt = BatchBayesianOptimizer(space, batch_size=1, seed=seed)
+        first = opt.ask()
+        opt.tell(first, [inner_cost(d) for d in first])
+        while opt.n_complete < 20:
+            state = opt.state_dict()
+            done = [e for e in opt.history if e["status"] == "complete"]
+            X = torch.tensor(space.to_unit([e["design"] for e in done]), dtype=torch.float64)
+            costs = [e["cost"] for e in done]
+            t = time.perf_counter()
+            botorch_default_step(X.reshape(-1, 1), costs)
+            base.append(time.perf_counter() - t)
+            with gpytorch_fit():
+                clone = BatchBayesianOptimizer.from_state_dict(state)
+                t = time.perf_counter()
+                clone.ask()
+                old.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            designs = opt.ask()
+            ours.append(time.perf_counter() - t)
+            opt.tell(designs, [inner_cost(d) for d in designs])
+    med = {
+        k: statistics.median(v)
+        for k, v in (("ours", ours), ("gpytorch_fit", old), ("botorch", base))
+    }
+    out = {
+        "steps": len(ours),
+        "median_s": med,
+        "botorch_over_ours": med["botorch"] / med["ours"],
+        "gpytorch_fit_over_ours": med["gpytorch_fit"] / med["ours"],
+    }
+    print(
+        f"inner step (1-D, 2-20 windows, {len(ours)} steps): ours {1e3 * med['ours']:.1f} ms, "
+        f"ours with GPyTorch's fit {1e3 * med['gpytorch_fit']:.1f} ms "
+        f"({out['gpytorch_fit_over_ours']:.1f}x), BoTorch default {1e3 * med['botorch']:.1f} ms "
+        f"({out['botorch_over_ours']:.1f}x)"
+    )
+    return out
+
+
+def run_lp(problem, seeds: int, batches: int) -> tuple[list[float], list[float]]:
+    times, regrets = [], []
+    for seed in range(seeds):
+        rng = np.random.default_rng(10_000 + seed)
+        opt = BatchBayesianOptimizer(
+            problem.space, batch_size=4, seed=seed, noise_free=problem.noise_std == 0
+        )
+        best_obs, best_true = math.inf, math.inf
+        for it in range(batches + 1):
+            t = time.perf_counter()
+            designs = opt.ask()
+            if it:
+                times.append(time.perf_counter() - t)
+            costs = [problem(d, rng) for d in designs]
+            opt.tell(designs, costs)
+            for d, c in zip(designs, costs, strict=True):
+                if c < best_obs:
+                    best_obs, best_true = c, problem.true_cost(d)
+        regrets.append(best_true - problem.optimal_value)
+    return times, regrets
+
+
+def part_batch(seeds: int, hartmann_seeds: int) -> dict:
+    out = {}
+    for name, n_seeds in (("branin", seeds), ("hartmann6", hartmann_seeds)):
+        problem = get_problem(name)
+        t_new, r_new = run_lp(problem, n_seeds, 10)
+        with gpytorch_fit():
+            t_old, r_old = run_lp(problem, n_seeds, 10)
+        res = {
+            "seeds": n_seeds,
+            "median_ask_s": statistics.median(t_new),
+            "median_ask_s_gpytorch_fit": statistics.median(t_old),
+            "median_final_regret": statistics.median(r_new),
+            "median_final_regret_gpytorch_fit": statistics.median(r_old),
+            "final_regrets": r_new,
+            "final_regrets_gpytorch_fit": r_old,
+        }
+        res["speedup"] = res["median_ask_s_gpytorch_fit"] / res["median_ask_s"]
+        out[name] = res
+        print(
+            f"LP batch of 4 on {name} ({n_seeds} seeds, 2 + 10 x 4): median ask "
+            f"{res['median_ask_s']:.3f} s (GPyTorch's fit {res['median_ask_s_gpytorch_fit']:.3f} s, "
+            f"{res['speedup']:.1f}x), median final regret {res['median_final_regret']:.2e} "
+            f"(GPyTorch's fit {res['median_final_regret_gpytorch_fit']:.2e})"
+        )
+    return out
+
+
+def part_crossover(repeats: int) -> dict:
+    rows = []
+    for n in (10, 20, 50, 100, 200, 400, 700):
+        g = torch.Generator().manual_seed(n)
+        X = torch.rand(n, 3, generator=g, dtype=torch.float64)
+        R = torch.sin(6 * X).sum(-1) + 0.1 * torch.randn(n, generator=g, dtype=torch.float64)
+        fast, slow = [], []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            m = fit_gp(X, R)
+            fast.append(time.perf_counter() - t)
+            assert m.fit_path == "fast"
+            t = time.perf_counter()
+            fit_gp(X, R, method="gpytorch")
+            slow.append(time.perf_counter() - t)
+        row = {"n": n, "fast_s": min(fast), "gpytorch_s": min(slow)}
+        row["ratio"] = row["gpytorch_s"] / row["fast_s"]
+        rows.append(row)
+        print(
+            f"cold fit, d = 3, n = {n:4d}: closed form {1e3 * row['fast_s']:7.1f} ms, "
+            f"fit_gpytorch_mll {1e3 * row['gpytorch_s']:7.1f} ms ({row['ratio']:.1f}x)"
+        )
+    return {"d": 3, "rows": rows}
+
+
+def torch_value_and_grad(problem: LK.MLLProblem, theta: np.ndarray) -> tuple[float, torch.Tensor]:
+    """The engine's closed form written in plain torch (no autograd), SE kernel, for timing."""
+    th = torch.from_numpy(theta)
+    noise, c, raw_os, ls = th[0], th[1], th[2], th[3:]
+    os_ = torch.nn.functional.softplus(raw_os)
+    X = torch.from_numpy(problem.X)
+    y = torch.from_numpy(problem.y)
+    n = X.shape[0]
+    Z = X / ls
+    D2 = (Z.unsqueeze(1) - Z.unsqueeze(0)).pow(2)
+    Kb = torch.exp(-0.5 * D2.sum(-1))
+    K = os_ * Kb + noise * torch.eye(n, dtype=torch.float64)
+    L = torch.linalg.cholesky(K)
+    r = (y - c).unsqueeze(-1)
+    alpha = torch.cholesky_solve(r, L).squeeze(-1)
+    Kinv = torch.cholesky_inverse(L)
+    W = torch.outer(alpha, alpha) - Kinv
+    value = -0.5 * (r.squeeze(-1) @ alpha) - torch.log(torch.diagonal(L)).sum()
+    g_ls = 0.5 * os_ * torch.einsum("jk,jki->i", W * Kb, D2) / ls
+    grad = torch.cat(
+        [
+            (0.5 * torch.trace(W)).reshape(1),
+            alpha.sum().reshape(1),
+            (0.5 * (W * Kb).sum() * torch.sigmoid(raw_os)).reshape(1),
+            g_ls,
+        ]
+    )
+    return float(value) / n, grad / n
+
+
+def part_backends(repeats: int) -> dict:
+    from gpytorch.mlls import ExactMarginalLogLikelihood
+
+    rows = []
+    for n in (20, 100, 400):
+        g = torch.Generator().manual_seed(n)
+        X = torch.rand(n, 3, generator=g, dtype=torch.float64)
+        R = torch.sin(6 * X).sum(-1) + 0.1 * torch.randn(n, generator=g, dtype=torch.float64)
+        model = build_gp(X, R)
+        problem = LK.problem_of(model)
+        theta = problem.theta()
+        mll = ExactMarginalLogLikelihood(model.likelihood, model)
+        model.train()
+
+        def gpytorch_eval(mll=mll, model=model):
+            for p in mll.parameters():
+                p.grad = None
+            v = mll(model(*model.train_inputs), model.train_targets)
+            v.backward()
+
+        timings = {}
+        for name, fn in (
+            ("numpy", lambda p=problem, t=theta: p.value_and_grad(t)),
+            ("torch", lambda p=problem, t=theta: torch_value_and_grad(p, t)),
+            ("gpytorch", gpytorch_eval),
+        ):
+            with LK.one_blas_thread():
+                fn()
+                k = max(3, repeats // (1 + n // 50))
+                t = time.perf_counter()
+                for _ in range(k):
+                    fn()
+                timings[name] = (time.perf_counter() - t) / k
+        rows.append({"n": n, **{f"{k}_s": v for k, v in timings.items()}})
+        print(
+            f"one MLL + gradient, d = 3, n = {n:3d}: NumPy {1e6 * timings['numpy']:8.0f} us, "
+            f"torch {1e6 * timings['torch']:8.0f} us, GPyTorch autograd "
+            f"{1e6 * timings['gpytorch']:8.0f} us"
+        )
+    return {"d": 3, "rows": rows}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--parts", default="inner,batch,crossover,backends")
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--hartmann-seeds", type=int, default=5)
+    ap.add_argument("--out", type=Path, default=OUT)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    warnings.filterwarnings("ignore")
+    parts = args.parts.split(",")
+    results: dict = {
+        "command": "python benchmarks/gp_engine.py "
+        + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out")
+    }
+    with LK.one_blas_thread():
+        if "inner" in parts:
+            results["inner"] = part_inner(args.seeds)
+        if "batch" in parts:
+            results["batch"] = part_batch(args.seeds, args.hartmann_seeds)
+        if "crossover" in parts:
+            results["crossover"] = part_crossover(3)
+        if "backends" in parts:
+            results["backends"] = part_backends(200)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
