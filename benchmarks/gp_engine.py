@@ -13,6 +13,9 @@ Parts:
 * ``batch`` -- local-penalization batches of 4, fit included: Branin (2 + 10 x 4 evaluations,
   median time per ask and median final regret) and Hartmann-6, each also with GPyTorch's fit.
 * ``crossover`` -- one cold fit, closed form vs ``fit_gpytorch_mll``, against n (d = 3).
+* ``before`` (with ``--before-src DIR``) -- the inner step and the LP batches on an older
+  engine (``DIR`` holds its ``codesign_bo`` package, e.g. ``git archive efa9dff src``),
+  in a subprocess of this invocation, against this engine.
 * ``backends`` -- one evaluation of the MLL and its gradient: NumPy/LAPACK (the engine's),
   plain torch without autograd, GPyTorch with autograd.
 
@@ -36,8 +39,6 @@ import torch
 
 from codesign_bo import BatchBayesianOptimizer, Space
 from codesign_bo.benchmarks import get_problem
-from codesign_bo.bo import likelihood as LK
-from codesign_bo.bo.surrogate import build_gp, fit_gp
 
 OUT = Path(__file__).parent / "results" / "gp_engine.json"
 
@@ -45,6 +46,8 @@ OUT = Path(__file__).parent / "results" / "gp_engine.json"
 @contextmanager
 def gpytorch_fit():
     """Our engine with every fit by fit_gpytorch_mll (as before the closed-form fit)."""
+    from codesign_bo.bo import likelihood as LK
+
     saved = LK.FAST_FIT_MAX_N
     LK.FAST_FIT_MAX_N = 0
     try:
@@ -168,6 +171,8 @@ def part_batch(seeds: int, hartmann_seeds: int) -> dict:
 
 
 def part_crossover(repeats: int) -> dict:
+    from codesign_bo.bo.surrogate import fit_gp
+
     rows = []
     for n in (10, 20, 50, 100, 200, 400, 700):
         g = torch.Generator().manual_seed(n)
@@ -192,7 +197,7 @@ def part_crossover(repeats: int) -> dict:
     return {"d": 3, "rows": rows}
 
 
-def torch_value_and_grad(problem: LK.MLLProblem, theta: np.ndarray) -> tuple[float, torch.Tensor]:
+def torch_value_and_grad(problem, theta: np.ndarray) -> tuple[float, torch.Tensor]:
     """The engine's closed form written in plain torch (no autograd), SE kernel, for timing."""
     th = torch.from_numpy(theta)
     noise, c, raw_os, ls = th[0], th[1], th[2], th[3:]
@@ -224,6 +229,9 @@ def torch_value_and_grad(problem: LK.MLLProblem, theta: np.ndarray) -> tuple[flo
 
 def part_backends(repeats: int) -> dict:
     from gpytorch.mlls import ExactMarginalLogLikelihood
+
+    from codesign_bo.bo import likelihood as LK
+    from codesign_bo.bo.surrogate import build_gp
 
     rows = []
     for n in (20, 100, 400):
@@ -264,6 +272,64 @@ def part_backends(repeats: int) -> dict:
     return {"d": 3, "rows": rows}
 
 
+def inner_asks(seeds: int) -> list[float]:
+    """Wall time of each inner-loop ask (1-D, 2 to 20 windows), public API only."""
+    space = Space({"u": (0.0, 1.0)})
+    times = []
+    for seed in range(seeds):
+        opt = BatchBayesianOptimizer(space, batch_size=1, seed=seed)
+        first = opt.ask()
+        opt.tell(first, [inner_cost(d) for d in first])
+        while opt.n_complete < 20:
+            t = time.perf_counter()
+            designs = opt.ask()
+            times.append(time.perf_counter() - t)
+            opt.tell(designs, [inner_cost(d) for d in designs])
+    return times
+
+
+def part_plain(seeds: int, hartmann_seeds: int) -> dict:
+    """Medians of the inner step and the LP batches (public API only, so older code runs it)."""
+    out = {"inner_s": statistics.median(inner_asks(seeds))}
+    for name, n in (("branin", seeds), ("hartmann6", hartmann_seeds)):
+        times, regrets = run_lp(get_problem(name), n, 10)
+        out[f"{name}_s"] = statistics.median(times)
+        out[f"{name}_regret"] = statistics.median(regrets)
+    return out
+
+
+def part_before(src: Path, seeds: int, hartmann_seeds: int) -> dict:
+    """The same protocol on the engine before this work (``src``: its source tree), in a
+    subprocess of this invocation, against this engine here."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    cmd = [sys.executable, __file__, "--parts", "plain", "--seeds", str(seeds)]
+    cmd += ["--hartmann-seeds", str(hartmann_seeds), "--out", "/dev/stdout"]
+    t = time.perf_counter()
+    old_text = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout
+    old_wall = time.perf_counter() - t
+    old = json.loads(old_text[old_text.index("{") : old_text.rindex("}") + 1])["plain"]
+    t = time.perf_counter()
+    new = part_plain(seeds, hartmann_seeds)
+    new_wall = time.perf_counter() - t
+    out = {"source_before": str(src), "before": old, "after": new}
+    out["speedup"] = {k: old[k] / new[k] for k in old if k.endswith("_s")}
+    out["wall_s"] = {"before": old_wall, "after": new_wall}
+    print(
+        f"before -> after this work (same invocation): inner step {1e3 * old['inner_s']:.1f} -> "
+        f"{1e3 * new['inner_s']:.1f} ms ({out['speedup']['inner_s']:.1f}x); LP batch of 4 "
+        f"Branin {old['branin_s']:.3f} -> {new['branin_s']:.3f} s "
+        f"({out['speedup']['branin_s']:.1f}x, regret {old['branin_regret']:.2e} -> "
+        f"{new['branin_regret']:.2e}); Hartmann-6 {old['hartmann6_s']:.3f} -> "
+        f"{new['hartmann6_s']:.3f} s ({out['speedup']['hartmann6_s']:.1f}x, regret "
+        f"{old['hartmann6_regret']:.2e} -> {new['hartmann6_regret']:.2e})"
+    )
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -272,6 +338,12 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--hartmann-seeds", type=int, default=5)
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument(
+        "--before-src",
+        type=Path,
+        default=None,
+        help="source tree (its src/) of the engine to compare against (part 'before')",
+    )
     args = ap.parse_args()
     torch.set_num_threads(1)
     warnings.filterwarnings("ignore")
@@ -280,7 +352,15 @@ def main() -> None:
         "command": "python benchmarks/gp_engine.py "
         + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out")
     }
+    if "plain" in parts:  # also runs on older engines (no bo/likelihood.py)
+        results["plain"] = part_plain(args.seeds, args.hartmann_seeds)
+        print(json.dumps(results))
+        return
+    from codesign_bo.bo import likelihood as LK
+
     with LK.one_blas_thread():
+        if "before" in parts:
+            results["before"] = part_before(args.before_src, args.seeds, args.hartmann_seeds)
         if "inner" in parts:
             results["inner"] = part_inner(args.seeds)
         if "batch" in parts:

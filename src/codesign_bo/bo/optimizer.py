@@ -122,6 +122,19 @@ def _remote_ask(
     return designs, opt.batches[-1]
 
 
+_BLAS = None
+
+
+def _blas_threads(n: int) -> Any:
+    """A context in which NumPy's and SciPy's BLAS use ``n`` threads (threadpoolctl)."""
+    global _BLAS
+    if _BLAS is None:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS = ThreadpoolController()
+    return _BLAS.limit(limits=n, user_api="blas")
+
+
 def _seed_for(seed: int, iteration: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(iteration)]).generate_state(1)[0])
 
@@ -165,9 +178,9 @@ class BatchBayesianOptimizer:
         q log noisy expected improvement, greedy), ``"thompson"`` (Thompson sampling on a
         Sobol candidate set) or ``"random"`` (Sobol points; a baseline).
     torch_threads:
-        Intra-op threads torch may use while a batch is chosen.  The GP systems here are tiny,
-        so threads only add synchronization; on a loaded 2-core machine one thread made the
-        inner loop ten times faster (``benchmarks/bo_synthetic.py`` measures the selection time).
+        Intra-op threads torch (and NumPy's and SciPy's BLAS) may use while a batch is chosen.
+        The GP systems here are tiny, so threads only add synchronization; on a loaded 2-core
+        machine one thread made the inner loop ten times faster (``benchmarks/bo_synthetic.py`` measures the selection time).
 
     Examples
     --------
@@ -372,7 +385,10 @@ class BatchBayesianOptimizer:
             threads = torch.get_num_threads()
             torch.set_num_threads(self.torch_threads)
             try:
-                return self._ask(n, extra)
+                # SciPy's L-BFGS-B and LAPACK calls go through OpenBLAS, whose idle threads
+                # spin: on a loaded machine they made each tiny BLAS call milliseconds long
+                with _blas_threads(self.torch_threads):
+                    return self._ask(n, extra)
             finally:
                 torch.set_num_threads(threads)
 
