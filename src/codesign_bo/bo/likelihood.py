@@ -55,9 +55,11 @@ __all__ = [
     "problem_of",
 ]
 
-#: Largest data set fitted by :func:`fit_fast`; above it GPyTorch's fit is used (see
-#: ``benchmarks/gp_engine.py`` for the measured crossover).
-FAST_FIT_MAX_N = 1000
+#: Largest data set fitted by :func:`fit_fast`; above it GPyTorch's fit is used.  GPyTorch
+#: switches from Cholesky to iterative solves above 800 points (``max_cholesky_size``), so its
+#: value is no longer this closed form; below, the closed form was faster at every n measured
+#: (``python benchmarks/gp_engine.py --parts crossover``: 15x at n = 20, 1.3x at n = 700).
+FAST_FIT_MAX_N = 800
 
 _LOG_2PI = math.log(2.0 * math.pi)
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))  # as torch writes it
@@ -96,8 +98,10 @@ class NotPositiveDefinite(Exception):
 
 def _softplus(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """torch's softplus (linear above 20, as GPyTorch uses it) and its derivative."""
-    value = np.where(raw > 20.0, raw, np.log1p(np.exp(np.minimum(raw, 20.0))))
-    slope = np.where(raw > 20.0, 1.0, 1.0 / (1.0 + np.exp(-np.minimum(raw, 20.0))))
+    e = np.exp(-np.abs(raw))
+    value = np.where(raw > 20.0, raw, np.maximum(raw, 0.0) + np.log1p(e))
+    slope = np.where(raw >= 0, 1.0 / (1.0 + e), e / (1.0 + e))
+    slope = np.where(raw > 20.0, 1.0, slope)
     return value, slope
 
 
@@ -175,9 +179,10 @@ class MLLProblem:
                 r0 = float(raw[0])
                 if r0 > 20.0:
                     v, s = np.array([r0 + p.lower]), np.ones(1)
-                else:
-                    v = np.array([math.log1p(math.exp(r0)) + p.lower])
-                    s = np.array([1.0 / (1.0 + math.exp(-r0))])
+                else:  # stable for very negative raw values too
+                    e = math.exp(-abs(r0))
+                    v = np.array([max(r0, 0.0) + math.log1p(e) + p.lower])
+                    s = np.array([1.0 / (1.0 + e) if r0 >= 0 else e / (1.0 + e)])
             elif p.softplus:
                 v, s = _softplus(raw)
                 v = v + p.lower
