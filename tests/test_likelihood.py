@@ -3,7 +3,9 @@
 On random data sets (d 1 to 6, n 3 to 200, noisy or exact data, learned or fixed noise, SE or
 Matérn 5/2) and random raw hyperparameters: the value and gradient equal those of GPyTorch's
 ``ExactMarginalLogLikelihood`` of the same model (priors included, divided by n) to 1e-8
-relative.  The fast fit reaches an objective at least as good as ``fit_gpytorch_mll``'s from
+relative -- or, where K + noise I has a condition number above 4.5e6 (tiny fixed noise, many
+close points), to 10 cond(K) eps, the size of either computation's own rounding errors (seen:
+2.3e-8 at cond 1.3e8, d = 1, n = 76, noise-free).  The fast fit reaches an objective at least as good as ``fit_gpytorch_mll``'s from
 the same start, up to 1e-6 x max(1, |f|) (L-BFGS-B's ftol of 1e-7 on slightly different
 rounding can stop a hair earlier or later).  The test function is wiggly enough for the
 optimum to be a point: for very smooth data the MLL has long flat ridges (lengthscales and
@@ -49,6 +51,15 @@ def _gpytorch_value_and_grad(model) -> tuple[float, np.ndarray]:
     return float(value), torch.cat([p.grad.reshape(-1) for p in params]).numpy()
 
 
+def _condition(model) -> float:
+    """Condition number of the model's K + noise I at its current hyperparameters."""
+    model.train()
+    with torch.no_grad():
+        K = model.likelihood(model(*model.train_inputs)).covariance_matrix.numpy()
+    model.eval()
+    return float(np.linalg.cond(K))
+
+
 CASES = dict(
     seed=st.integers(0, 10_000),
     n=st.integers(3, 200),
@@ -82,9 +93,11 @@ def test_value_and_gradient_equal_gpytorch(seed, n, d, noisy, noise_free, kernel
         ref_value, ref_grad = _gpytorch_value_and_grad(model)
     except (LK.NotPositiveDefinite, Warning):  # both need jitter: not the same matrix
         assume(False)
-    assert value == pytest.approx(ref_value, rel=1e-8, abs=1e-12)
+    # 1e-8 relative, or the rounding error of either side where K is worse conditioned
+    rtol = max(1e-8, 10 * np.finfo(float).eps * _condition(model))
+    assert value == pytest.approx(ref_value, rel=rtol, abs=1e-12)
     scale = float(np.abs(ref_grad).max())
-    np.testing.assert_allclose(grad, ref_grad, rtol=1e-8, atol=1e-8 * scale)
+    np.testing.assert_allclose(grad, ref_grad, rtol=rtol, atol=rtol * scale)
 
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
