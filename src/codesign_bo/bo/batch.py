@@ -235,28 +235,27 @@ def maximize_from_starts(
     """Maximize an acquisition over the unit cube by L-BFGS-B from ``starts`` (``k x d``).
 
     ``value_and_grad(X)`` returns the values (``k``) and gradients (``k x d``) at ``k`` points.
-    The starts run together, as one L-BFGS-B problem whose objective is the sum of their
-    (independent) values -- what ``optimize_acqf`` does with ``batch_initial_conditions``, with
-    the gradient in closed form instead of by autograd.  Returns the best point and its value.
+    Each start is its own L-BFGS-B problem with its own convergence test, all evaluated
+    together: BoTorch's batched L-BFGS-B (``fmin_l_bfgs_b_batched``), which is what
+    ``optimize_acqf`` runs from ``batch_initial_conditions``, here with the gradient in closed
+    form instead of by autograd.  Returns the best point and its value.
     """
-    from scipy.optimize import minimize
+    from botorch.optim.batched_lbfgs_b import fmin_l_bfgs_b_batched
 
-    k, d = starts.shape
+    d = starts.shape[-1]
 
-    def neg(x: np.ndarray) -> tuple[float, np.ndarray]:
-        X = torch.from_numpy(x.reshape(k, d))
-        v, g = value_and_grad(X)
-        return -float(v.sum()), -g.reshape(-1).numpy().astype(np.float64)
+    def neg(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        v, g = value_and_grad(torch.from_numpy(np.ascontiguousarray(x).reshape(-1, d)))
+        return -v.numpy().astype(np.float64), -g.numpy().astype(np.float64)
 
-    res = minimize(
+    xs, _, _ = fmin_l_bfgs_b_batched(
         neg,
-        starts.reshape(-1).numpy().astype(np.float64),
-        jac=True,
-        method="L-BFGS-B",
-        bounds=[(0.0, 1.0)] * (k * d),
-        options={"maxiter": maxiter, "ftol": factr * np.finfo(float).eps},
+        starts.numpy().astype(np.float64),
+        bounds=[(0.0, 1.0)] * d,
+        factr=factr,
+        maxiter=maxiter,
     )
-    X = torch.from_numpy(np.clip(res.x, 0.0, 1.0).reshape(k, d))
+    X = torch.from_numpy(np.clip(xs, 0.0, 1.0).reshape(-1, d))
     values, _ = value_and_grad(X)
     i = int(values.argmax())
     return X[i].clone(), values[i]
