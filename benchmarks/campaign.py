@@ -1,0 +1,135 @@
+"""Speed of a lab campaign's two interactive steps (issue 8's targets).
+
+1. ``codesign-bo campaign suggest`` on a campaign with 30 recorded designs (the BAT space
+   file, batch size 3, costs from a closed-form bowl), timed as the user sees it: a fresh CLI
+   process, from its start to its exit (target: within 2 s).  Each repeat works on a fresh
+   copy of the campaign file, so every one chooses a new penalized batch.
+2. ``codesign-bo campaign tune``: the time from the lab's answer to a window until the next
+   setting arrives on the pipe (target: median within 0.1 s), over a whole flight.
+
+    python benchmarks/campaign.py [--repeats 5]
+
+Writes ``benchmarks/results/campaign.json``.  Absolute times depend on the machine's load;
+the baseline ``python -c pass`` start time is measured in the same run for comparison.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SPACE = ROOT / "examples" / "campaign" / "bat-space.toml"
+
+
+def bowl(design: dict[str, float]) -> float:
+    """A smooth stand-in for J over the BAT plant space (minimum near the paper's optimum)."""
+    return (
+        16.0
+        + 40.0 * (design["x_cm_offset"] - 0.001) ** 2 / 0.03**2
+        + ((design["area_h"] - 0.002) / 0.0045) ** 2
+    )
+
+
+def build(db: Path, n_recorded: int = 30) -> None:
+    from codesign_bo.campaign import Campaign
+
+    with Campaign.init("bench", SPACE, db=db) as c:
+        recorded = 0
+        while recorded < n_recorded:
+            batch = c.suggest()
+            rows = "id,cost\n" + "".join(f"{a.id},{bowl(a.design)!r}\n" for a in batch)
+            path = db.with_suffix(".csv")
+            path.write_text(rows)
+            recorded += len(c.record_csv(path))
+
+
+def timed(cmd: list[str], **kw) -> float:
+    t = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True, **kw)
+    return time.perf_counter() - t
+
+
+def tune_latencies(db: Path) -> list[float]:
+    """Answer every window of one flight at once; time answer -> next request."""
+    from codesign_bo.campaign import Campaign
+
+    with Campaign.load("bench", db=db) as c:
+        (a, *_) = c.suggest()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "codesign_bo", "campaign", "tune", "bench"]
+        + ["--design", str(a.id), "--db", str(db)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        bufsize=1,
+    )
+    out: list[float] = []
+    sent = None
+    for line in proc.stdout:
+        if sent is not None:
+            out.append(time.perf_counter() - sent)
+        msg = json.loads(line)
+        if msg.get("done"):
+            break
+        theta = msg["control"]["theta_sp"]
+        cost = 16.0 + (theta - 12.3) ** 2 / 10.0
+        proc.stdin.write(json.dumps({"window": msg["window"], "cost": cost}) + "\n")
+        proc.stdin.flush()
+        sent = time.perf_counter()
+    proc.stdin.close()
+    proc.wait()
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "campaign.json"))
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory(prefix="campaign-bench-") as tmp:
+        base = Path(tmp) / "base.sqlite"
+        build(base)
+        python_start = min(timed([sys.executable, "-c", "pass"]) for _ in range(3))
+        suggest = []
+        for i in range(args.repeats):
+            db = Path(tmp) / f"run{i}.sqlite"
+            shutil.copy(base, db)
+            cmd = [sys.executable, "-m", "codesign_bo", "campaign", "suggest", "bench"]
+            suggest.append(timed(cmd + ["--db", str(db)]))
+        db = Path(tmp) / "tune.sqlite"
+        shutil.copy(base, db)
+        lat = tune_latencies(db)
+    result = {
+        "python_start_s": python_start,
+        "suggest_30_recorded_s": {
+            "median": statistics.median(suggest),
+            "max": max(suggest),
+            "all": suggest,
+        },
+        "tune_answer_to_next_setting_s": {
+            "median": statistics.median(lat),
+            "max": max(lat),
+            "windows": len(lat),
+        },
+        "targets": {"suggest_s": 2.0, "tune_median_s": 0.1},
+    }
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
+    print(
+        f"suggest with 30 recorded designs (CLI start included): median "
+        f"{result['suggest_30_recorded_s']['median']:.2f} s, max {max(suggest):.2f} s "
+        f"(python start {python_start:.2f} s); tune: answer -> next setting median "
+        f"{statistics.median(lat) * 1e3:.0f} ms, max {max(lat) * 1e3:.0f} ms over {len(lat)} windows"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,245 @@
+"""Fuzz (hypothesis): malformed results CSV, space files and protocol lines fed to the CLI.
+
+No traceback ever reaches the user: a rejected input is one ``error:`` line (per line, for
+the protocol) and a non-zero exit, and the campaign file is logically unchanged after it.
+Run in-process with typer's CliRunner, each example on a fresh copy of one campaign file.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import sqlite3
+import uuid
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from codesign_bo.campaign import Campaign
+from codesign_bo.cli import app
+from codesign_bo.plants.toy import FirstOrderToyPlant
+
+TOY = Path(__file__).resolve().parents[1] / "examples" / "campaign" / "toy-space.toml"
+FUZZ = settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+
+
+class TwoWindows:
+    """A toy flight that stops after two windows (the tuner is left mid-flight)."""
+
+    def __init__(self, design) -> None:
+        self.session, self.n = FirstOrderToyPlant().start(design), 0
+
+    def run_window(self, control, settle_s, perform_s):
+        from codesign_bo.campaign.protocol import LabHungUp
+
+        if self.n == 2:
+            raise LabHungUp("stop")
+        self.n += 1
+        return self.session.run_window(control, settle_s, perform_s)
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.fixture(scope="module")
+def template(tmp_path_factory) -> Path:
+    """Campaign ``z``: one batch; design 1 mid-flight (two windows), design 2 pending."""
+    path = tmp_path_factory.mktemp("fuzz") / "template.sqlite"
+    with Campaign.init("z", TOY, db=path) as c:
+        a, _ = c.suggest()
+        try:
+            c.tune(a.id, TwoWindows(a.design))
+        except Exception as exc:  # noqa: BLE001 - the hang-up ends the flight here
+            assert type(exc).__name__ == "LabHungUp"
+    return path
+
+
+def snapshot(path: Path) -> dict[str, list]:
+    """Every row of every table (``started_at`` aside: a tuner's start is not a change)."""
+    conn = sqlite3.connect(path)
+    try:
+        out = {}
+        for (table,) in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'"):
+            cur = conn.execute(f"SELECT * FROM {table}")
+            cols = [d[0] for d in cur.description]
+            out[table] = sorted(
+                (tuple(v for c, v in zip(cols, r, strict=True) if c != "started_at") for r in cur),
+                key=repr,
+            )
+        return out
+    finally:
+        conn.close()
+
+
+def fresh(template: Path, tmp_path: Path) -> Path:
+    db = tmp_path / f"{uuid.uuid4().hex}.sqlite"
+    shutil.copy(template, db)
+    return db
+
+
+def check_rejected(result, db: Path, before: dict, lines: int = 1) -> None:
+    event(f"exit {result.exit_code}")
+    out = (result.stdout or "") + (result.stderr or "")
+    assert "Traceback" not in out
+    assert result.exception is None or isinstance(result.exception, SystemExit), out
+    if result.exit_code == 0:
+        return  # the input happened to be valid
+    errs = result.stderr.splitlines()
+    assert len(errs) >= lines and all(e.startswith("error: ") for e in errs), errs
+    assert snapshot(db) == before
+
+
+TOKENS = ["1", "2", "3", "99", "-1", "abc", "nan", "inf", "-inf", "1e309", "", " ", "0.5"]
+TOKENS += ["2.0", "ok", "failed", "x", '"', '"a,b"', "1.5.2", "0x10", "\x00", "é"]
+COLUMNS = ["id", "cost", "u", "status", "reason", "foo", "ID", ""]
+
+
+@st.composite
+def csv_texts(draw) -> str:
+    if draw(st.booleans()):
+        return draw(st.text(alphabet=st.sampled_from(list(',\n"12.nanif ok\r\x00é')), max_size=60))
+    header = draw(st.lists(st.sampled_from(COLUMNS), min_size=0, max_size=6))
+    rows = draw(
+        st.lists(st.lists(st.sampled_from(TOKENS), min_size=0, max_size=7), min_size=0, max_size=4)
+    )
+    return "\n".join([",".join(header)] + [",".join(r) for r in rows]) + "\n"
+
+
+@FUZZ
+@given(text=csv_texts())
+def test_malformed_results_csv_is_refused_and_changes_nothing(template, tmp_path, text):
+    db = fresh(template, tmp_path)
+    before = snapshot(db)
+    f = tmp_path / "results.csv"
+    f.write_text(text, encoding="utf-8")
+    r = CliRunner().invoke(app, ["campaign", "record", "z", str(f), "--db", str(db)])
+    check_rejected(r, db, before)
+
+
+GOOD = TOY.read_text()
+
+
+@st.composite
+def toml_texts(draw) -> str:
+    choice = draw(st.integers(0, 2))
+    if choice == 0:
+        return draw(st.text(alphabet=st.sampled_from(list('[]=."\n abc01-+e#')), max_size=80))
+    lines = GOOD.splitlines()
+    i = draw(st.integers(0, len(lines) - 1))
+    if choice == 1:  # one value replaced
+        if "=" in lines[i]:
+            key = lines[i].split("=")[0]
+            value = draw(
+                st.sampled_from(
+                    ['"x"', "-1", "0", "1e400", "nan", "true", "[1, 2]", "{a = 1}", "", "1.0.0"]
+                )
+            )
+            lines[i] = f"{key}= {value}"
+    else:  # one line added
+        lines.insert(
+            i,
+            draw(st.sampled_from(["[plant.a]", "bogus = 1", "[outer.x]", "lower = 2", "[[x]]"])),
+        )
+    return "\n".join(lines)
+
+
+@FUZZ
+@given(text=toml_texts(), existing=st.booleans())
+def test_malformed_space_files_are_refused_and_change_nothing(template, tmp_path, text, existing):
+    db = fresh(template, tmp_path)
+    before = snapshot(db)
+    f = tmp_path / "space.toml"
+    f.write_text(text, encoding="utf-8")
+    name = "z" if existing else "new"
+    r = CliRunner().invoke(app, ["campaign", "init", name, "--space", str(f), "--db", str(db)])
+    check_rejected(r, db, before)
+    if existing and r.exit_code == 0:
+        assert snapshot(db) == before  # the same settings again: nothing to do
+
+
+def is_answer(line: str, k: int) -> bool:
+    """Independent oracle: would a careful reader accept this as the answer to window k?"""
+    try:
+        m = json.loads(line)
+    except ValueError:
+        return False
+    if not isinstance(m, dict) or set(m) not in ({"window", "cost"}, {"window", "failed"}):
+        return False
+    if type(m["window"]) is not int or m["window"] != k:
+        return False
+    if "cost" in m:
+        c = m["cost"]
+        return type(c) in (int, float) and math.isfinite(c)
+    return isinstance(m["failed"], str) and bool(m["failed"].strip())
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers(-3, 3) | st.floats() | st.text(max_size=5),
+    lambda inner: (
+        st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=5), inner, max_size=3)
+    ),
+    max_leaves=6,
+)
+answers = st.fixed_dictionaries(
+    {},
+    optional={
+        "window": st.sampled_from([0, 1, 2, 3, -1, "2", 2.0, True, None]),
+        "cost": st.sampled_from([1.0, "1", None, True, 1e309, -0.0, [1]]),
+        "failed": st.sampled_from(["", " ", "crash", 3, None]),
+        "extra": json_values,
+    },
+)
+lines = st.one_of(
+    st.text(
+        alphabet=st.characters(blacklist_categories=["Cs"], blacklist_characters="\n\r"),
+        min_size=1,
+        max_size=30,
+    ).filter(lambda s: s.strip() and s.isprintable()),
+    answers.map(lambda d: json.dumps(d)),
+    json_values.map(lambda v: json.dumps(v)),
+)
+
+
+@FUZZ
+@given(sent=st.lists(lines, min_size=1, max_size=4))
+def test_malformed_protocol_lines_are_refused_and_change_nothing(template, tmp_path, sent):
+    sent = [s for s in sent if not is_answer(s, 2)]  # window 2 is the one being flown
+    if not sent:
+        return
+    db = fresh(template, tmp_path)
+    before = snapshot(db)
+    r = CliRunner().invoke(
+        app, ["campaign", "tune", "z", "--design", "1", "--db", str(db)], input="\n".join(sent)
+    )
+    assert r.exit_code == 1  # every line refused, then the input ended mid-window
+    assert [json.loads(x)["window"] for x in r.stdout.splitlines()] == [2]
+    errs = r.stderr.splitlines()
+    assert len(errs) == len(sent) + 1 and all(e.startswith("error: ") for e in errs)
+    assert "Traceback" not in r.stdout + r.stderr
+    assert snapshot(db) == before
+
+
+def test_lines_after_done_are_refused(template, tmp_path):
+    db = fresh(template, tmp_path)
+    with Campaign.load("z", db=db) as c:
+        e = c.design(2)
+        c.tune(2, FirstOrderToyPlant().start(e.design))
+    before = snapshot(db)
+    r = CliRunner().invoke(
+        app,
+        ["campaign", "tune", "z", "--design", "2", "--db", str(db)],
+        input='{"window": 0, "cost": 1.0}\nhello\n',
+    )
+    assert r.exit_code == 2
+    assert json.loads(r.stdout)["done"] is True  # a finished flight answers done at once
+    assert r.stderr.splitlines() == [
+        'error: line: arrived after done and is ignored: \'{"window": 0, "cost": 1.0}\'',
+        "error: line: arrived after done and is ignored: 'hello'",
+    ]
+    assert snapshot(db) == before
