@@ -140,7 +140,7 @@ def test_cli_text_and_plot(tmp_path):
 def test_cli_bad_value_names_the_field():
     res = runner.invoke(app, ["simulate", "--area-h", "1", "--duration", "5"])
     assert res.exit_code == 2
-    assert "area_h" in res.output
+    assert "--area-h" in res.output  # the option the user typed
     assert "Traceback" not in res.output
 
 

@@ -70,6 +70,10 @@ def _space_of(fn: SyntheticTestFunction) -> Space:
     return Space({f"x{i + 1}": (float(b[0, i]), float(b[1, i])) for i in range(b.shape[1])})
 
 
+#: The largest observation noise accepted: a million times the spread of Hartmann-6.
+MAX_NOISE_STD = 1e6
+
+
 def get_problem(name: str, noise_std: float = 0.0) -> Problem:
     """``"branin"`` (2-D) or ``"hartmann6"`` (6-D), optionally with observation noise."""
     factories = {
@@ -80,8 +84,16 @@ def get_problem(name: str, noise_std: float = 0.0) -> Problem:
         raise InvalidInputError(
             "function", f"unknown test function {name!r}; choose from {sorted(factories)}"
         )
+    if isinstance(noise_std, bool) or not isinstance(noise_std, int | float | np.number):
+        raise InvalidInputError("noise_std", f"must be a non-negative number, got {noise_std!r}")
     if not (noise_std >= 0 and np.isfinite(noise_std)):
         raise InvalidInputError("noise_std", f"must be a non-negative number, got {noise_std!r}")
+    if noise_std > MAX_NOISE_STD:
+        raise InvalidInputError(
+            "noise_std",
+            f"{noise_std:g} is more than the limit of {MAX_NOISE_STD:g} (it would bury the "
+            "function, whose values span at most a few hundred)",
+        )
     fn = factories[name]()
     return Problem(name, _space_of(fn), fn, float(noise_std))
 

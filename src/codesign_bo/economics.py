@@ -113,6 +113,15 @@ class CostParameters:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if (
+                isinstance(value, int | float)
+                and not isinstance(value, bool)
+                and math.isfinite(value)
+                and value > MAX_PARAMETER
+            ):
+                raise InvalidInputError(
+                    f.name, f"{value!r} is more than the limit of {MAX_PARAMETER:g}"
+                )
             if f.name in _INTEGER_FIELDS:
                 if (
                     isinstance(value, bool)
@@ -162,12 +171,20 @@ class CostParameters:
         return asdict(self)
 
 
+#: The largest rate, time or head count a parameter may have (beyond it a figure is a typo,
+#: and products of such figures overflow).
+MAX_PARAMETER = 1e12
+
+#: The largest batch size or iteration count priced.
+MAX_COUNT = 10**9
+
 #: The paper's Table 4 values.
 TABLE4 = CostParameters()
 
 
 def _check_count(field: str, value: Any, lo: int) -> int:
-    """An integer (or integral float) ``>= lo``, or an error naming ``field``."""
+    """An integer (or integral float) ``>= lo`` and at most :data:`MAX_COUNT`, or an error
+    naming ``field``."""
     if (
         isinstance(value, bool)
         or not isinstance(value, int | float)
@@ -177,6 +194,8 @@ def _check_count(field: str, value: Any, lo: int) -> int:
     ):
         kind = f"an integer >= {lo}" if lo else "a non-negative integer"
         raise InvalidInputError(field, f"must be {kind}, got {value!r}")
+    if value > MAX_COUNT:
+        raise InvalidInputError(field, f"{value!r} is more than the limit of {MAX_COUNT:,}")
     return int(value)
 
 

@@ -74,6 +74,9 @@ ExecutorKind = Literal["process", "serial", "dask"]
 #: about 400 MB): a generous multiple of the cores, far below what would exhaust memory.
 MAX_WORKERS = max(64, 8 * (os.cpu_count() or 1))
 
+#: How long make_executor("dask", address=...) tries to reach the scheduler (s).
+CONNECT_TIMEOUT_S = 10
+
 #: How often a worker's watchdog checks that its parent is still there (s).
 WATCHDOG_PERIOD_S = 0.25
 
@@ -384,7 +387,8 @@ def make_executor(
     if address is not None:
         if not isinstance(address, str) or not address:
             raise InvalidInputError("address", f"must be a scheduler address, got {address!r}")
-        return DaskExecutor(Client(address))
+        # a scheduler that is not there is an error after this long, not a minute's wait
+        return DaskExecutor(Client(address, timeout=CONNECT_TIMEOUT_S))
     cluster = LocalCluster(
         n_workers=workers or available_cores(),
         threads_per_worker=1,

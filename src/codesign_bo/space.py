@@ -100,7 +100,18 @@ class Space:
 
     def __init__(self, parameters: Mapping[str, Any] | Iterable[Parameter]) -> None:
         if isinstance(parameters, Mapping):
-            params = [_as_parameter(str(name), spec) for name, spec in parameters.items()]
+            for name in parameters:
+                if not isinstance(name, str):
+                    raise InvalidInputError(
+                        "parameters", f"parameter names must be strings, got {name!r}"
+                    )
+            params = [_as_parameter(name, spec) for name, spec in parameters.items()]
+        elif isinstance(parameters, str | bytes) or not isinstance(parameters, Iterable):
+            raise InvalidInputError(
+                "parameters",
+                "expected a mapping of names to (lower, upper) or a sequence of Parameter, "
+                f"got {type(parameters).__name__}",
+            )
         else:
             params = []
             for p in parameters:
@@ -252,11 +263,16 @@ class Space:
 
         Values are clipped into the bounds so round-off at the faces never leaves the space.
         """
-        u = np.asarray(unit, dtype=float)
-        if u.shape[-1] != self.dim or u.ndim not in (1, 2):
+        try:
+            u = np.asarray(unit, dtype=float)
+        except (TypeError, ValueError):
+            raise InvalidInputError("unit", f"expected numbers, got {unit!r}") from None
+        if u.ndim not in (1, 2) or u.shape[-1] != self.dim:
             raise InvalidInputError(
                 "unit", f"expected shape ({self.dim},) or (n, {self.dim}), got {u.shape}"
             )
+        if not np.all(np.isfinite(u)):
+            raise InvalidInputError("unit", f"values must be finite, got {u.tolist()!r}")
         phys = np.clip(self.lower + u * (self.upper - self.lower), self.lower, self.upper)
         if u.ndim == 1:
             return dict(zip(self.names, phys.tolist(), strict=True))
@@ -281,4 +297,24 @@ class Space:
 
     @classmethod
     def from_json(cls, text: str) -> Space:
-        return cls([Parameter(**d) for d in json.loads(text)])
+        """The space :meth:`to_json` wrote; anything else is an :class:`InvalidInputError`.
+
+        >>> Space.from_json("{not json")
+        Traceback (most recent call last):
+        ...
+        codesign_bo.errors.InvalidInputError: space: not JSON (Expecting property name enclosed in double quotes: line 1 column 2 (char 1))
+        """
+        try:
+            items = json.loads(text)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError("space", f"not JSON ({exc})") from None
+        if not isinstance(items, list) or not all(isinstance(d, dict) for d in items):
+            raise InvalidInputError("space", "expected a JSON list of parameter objects")
+        fields = {"name", "lower", "upper", "unit", "description"}
+        for i, d in enumerate(items):
+            if not {"name", "lower", "upper"} <= set(d) <= fields:
+                raise InvalidInputError(
+                    f"space[{i}]",
+                    f"expected the keys name, lower, upper (unit, description), got {sorted(d)}",
+                )
+        return cls([Parameter(**d) for d in items])

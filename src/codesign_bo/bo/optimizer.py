@@ -50,6 +50,10 @@ Kernel = str  # "se" or "matern52" (see surrogate.Kernel)
 
 __all__ = ["BatchBayesianOptimizer", "BatchRecord", "Evaluation"]
 
+#: The largest cost magnitude told (the GP and the Lipschitz estimate square costs: beyond
+#: about 1e154 they overflow; far below that, costs are surely in the wrong unit).
+MAX_ABS_COST = 1e100
+
 #: Two unit-cube points closer than this are the same design (used to match results to asks).
 MATCH_TOL = 1e-9
 
@@ -605,11 +609,12 @@ class BatchBayesianOptimizer:
         pending_idx = [i for i, e in enumerate(self._evals) if e.status == "pending"]
         P = np.asarray(self.space.to_unit([self._evals[i].design for i in pending_idx]))
         P = P.reshape(len(pending_idx), self.space.dim)
-        used: set[int] = set()
+        used: dict[int, int] = {}  # pending evaluation -> the position that matched it
         out: list[int | None] = []
         for i, d in enumerate(valid):
             x = np.asarray(self.space.to_unit([d])).reshape(self.space.dim)
             match = None
+            taken_by = None
             if len(pending_idx):
                 dist = np.linalg.norm(P - x, axis=-1)
                 for j in np.argsort(dist, kind="stable").tolist():
@@ -618,6 +623,13 @@ class BatchBayesianOptimizer:
                     if pending_idx[j] not in used:
                         match = pending_idx[j]
                         break
+                    taken_by = used[pending_idx[j]]
+            if match is None and taken_by is not None:
+                raise InvalidInputError(
+                    f"{field}[{i}]",
+                    f"design {d} is given twice in this call (also {field}[{taken_by}]) but "
+                    "was asked once",
+                )
             if match is None and not allow_unasked:
                 told = any(
                     e.status != "pending"
@@ -632,7 +644,7 @@ class BatchBayesianOptimizer:
                 )
                 raise InvalidInputError(f"{field}[{i}]", f"design {d} {why}")
             if match is not None:
-                used.add(match)
+                used[match] = i
             out.append(match)
         return out
 
@@ -711,6 +723,12 @@ class BatchBayesianOptimizer:
                 raise InvalidInputError(
                     f"costs[{i}]",
                     f"must be finite, got {v!r} (report a failed evaluation with tell_failed)",
+                )
+            if abs(v) > MAX_ABS_COST:
+                raise InvalidInputError(
+                    f"costs[{i}]",
+                    f"{v!r} is beyond the limit of +-{MAX_ABS_COST:g} (rescale the cost; "
+                    "squares of such numbers overflow in the GP)",
                 )
             out.append(v)
         return out

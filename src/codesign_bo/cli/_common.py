@@ -5,6 +5,9 @@
 - :func:`interruptible`: Ctrl-C (SIGINT) or SIGTERM stops a long command within a moment, with
   one line saying what is saved and how to resume, and exit code 130 or 143.
 - :func:`resume_command`: this command line with ``--resume``, for that line.
+- :func:`check_output_file`, :func:`check_figure_file`: a file the command will write is
+  checked writable (folder there and writable, known extension) before any work.
+- :func:`write_atomically`: write beside the target, then rename (no half-written output).
 """
 
 from __future__ import annotations
@@ -16,12 +19,21 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 
 import typer
 
 from ..errors import InvalidInputError
 
-__all__ = ["Interruption", "interruptible", "resume_command", "user_errors"]
+__all__ = [
+    "Interruption",
+    "check_figure_file",
+    "check_output_file",
+    "interruptible",
+    "resume_command",
+    "user_errors",
+    "write_atomically",
+]
 
 #: How long the interruption's clean-up steps may take before the process exits anyway (s).
 GRACE_S = 1.5
@@ -30,13 +42,84 @@ _TRACKER_WARNING = "ignore:resource_tracker:UserWarning"
 
 
 @contextlib.contextmanager
-def user_errors() -> Iterator[None]:
-    """Turn an :class:`InvalidInputError` into ``error: <field>: <problem>`` on stderr, exit 2."""
+def user_errors(flags: dict[str, str] | None = None) -> Iterator[None]:
+    """Turn an :class:`InvalidInputError` into ``error: <field>: <problem>`` on stderr, exit 2.
+
+    ``flags`` renames the API's field names to the command's options (``{"duration_s":
+    "--duration"}``; also the start of a dotted field, ``plant_design.area_h``).
+    """
     try:
         yield
     except InvalidInputError as exc:
-        typer.echo(f"error: {exc}", err=True)
+        field = exc.field
+        for name, flag in (flags or {}).items():
+            if field == name or field.startswith(name + ".") or field.startswith(name + "["):
+                field = flag
+                break
+        typer.echo(f"error: {field}: {exc.problem}", err=True)
         raise typer.Exit(code=2) from None
+
+
+def check_output_file(
+    path: str | os.PathLike[str], field: str, extensions: Sequence[str] | None = None
+) -> Path:
+    """Check, before any work, that ``path`` can be written as a file; return it.
+
+    Refused: an empty name, a folder, a missing or read-only parent folder, a name the file
+    system cannot hold, and (with ``extensions``, lower case with the dot) another extension.
+    Nothing is created.
+
+    >>> check_output_file("/no/such/folder/plot.png", "--plot")
+    Traceback (most recent call last):
+    ...
+    codesign_bo.errors.InvalidInputError: --plot: folder /no/such/folder does not exist
+    >>> check_output_file("out.txt", "--plot", [".png", ".pdf"])
+    Traceback (most recent call last):
+    ...
+    codesign_bo.errors.InvalidInputError: --plot: 'out.txt' must end in .png or .pdf
+    """
+    text = os.fspath(path)
+    if not text.strip():
+        raise InvalidInputError(field, "must be a file name, got an empty string")
+    p = Path(text)
+    try:
+        if p.is_dir():
+            raise InvalidInputError(field, f"{text} is a folder; give a file name in it")
+        parent = p.parent
+        if not parent.is_dir():
+            raise InvalidInputError(field, f"folder {parent} does not exist")
+    except OSError as exc:  # a name too long for the file system...
+        raise InvalidInputError(field, f"cannot use {text!r}: {exc.strerror}") from None
+    if extensions is not None and p.suffix.lower() not in extensions:
+        exts = list(extensions)
+        listed = ", ".join(exts[:-1]) + f" or {exts[-1]}" if len(exts) > 1 else exts[0]
+        raise InvalidInputError(field, f"{text!r} must end in {listed}")
+    if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise InvalidInputError(field, f"{text} is not writable")
+    max_name = os.pathconf(parent, "PC_NAME_MAX") if hasattr(os, "pathconf") else 255
+    if len(os.fsencode(p.name)) > max_name:
+        raise InvalidInputError(field, f"file name longer than {max_name} bytes")
+    return p
+
+
+def check_figure_file(path: str | os.PathLike[str], field: str) -> Path:
+    """:func:`check_output_file` for a figure: an extension matplotlib can write."""
+    from matplotlib.figure import Figure
+
+    kinds = sorted("." + k for k in Figure().canvas.get_supported_filetypes())
+    return check_output_file(path, field, kinds)
+
+
+def write_atomically(path: Path, write: Callable[[Path], object]) -> None:
+    """Call ``write(tmp)`` for a temporary file beside ``path``, then rename it to ``path``:
+    a reader never sees a half-written file, and a failed write leaves ``path`` as it was."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
 
 
 def resume_command(argv: Sequence[str] | None = None, flag: str = "--resume") -> str:

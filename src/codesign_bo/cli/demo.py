@@ -7,8 +7,12 @@ import time
 
 import typer
 
+from ..errors import InvalidInputError
 from . import app
-from ._common import user_errors
+from ._common import interruptible, user_errors
+
+#: The most evaluations a demo run makes.
+MAX_EVALUATIONS = 2000
 
 
 @app.command()
@@ -30,24 +34,36 @@ def demo(
     from ..benchmarks import get_problem
     from ..bo.optimizer import BatchBayesianOptimizer
 
-    with user_errors():
+    with user_errors({"noise_std": "--noise", "batch_size": "--batch-size"}):
         problem = get_problem(function, noise_std=noise)
+        n_eval = batch_size * (iterations + 1)
+        if n_eval > MAX_EVALUATIONS:
+            raise InvalidInputError(
+                "--iterations",
+                f"{iterations + 1} batches of {batch_size} are {n_eval:,} evaluations, more than "
+                f"the limit of {MAX_EVALUATIONS:,} (an exact GP's cost grows as n^3)",
+            )
+        opt = BatchBayesianOptimizer(problem.space, batch_size=batch_size, seed=seed)
     rng = np.random.default_rng(seed)
-    opt = BatchBayesianOptimizer(problem.space, batch_size=batch_size, seed=seed)
     console = Console(stderr=True)
     t0 = time.perf_counter()
-    with Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total}"),
-        TextColumn("best {task.fields[best]}"),
-        TimeElapsedColumn(),
-        console=console,
-        disable=as_json,
-    ) as progress:
+    stop = interruptible("nothing is saved (the demo keeps no store); run it again to redo it")
+    with (
+        stop as scope,
+        Progress(
+            TextColumn("[bold]{task.description}"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total}"),
+            TextColumn("best {task.fields[best]}"),
+            TimeElapsedColumn(),
+            console=console,
+            disable=as_json,
+        ) as progress,
+    ):
         task = progress.add_task(
             f"{function}, batches of {batch_size}", total=iterations + 1, best="-"
         )
+        scope.on_interrupt(lambda: (progress.update(task, best="interrupted"), progress.stop()))
         for _ in range(iterations + 1):
             designs = opt.ask()
             opt.tell(designs, [problem(d, rng) for d in designs])

@@ -100,26 +100,23 @@ def reproduce(
             gt = report.load_ground_truth(ground_truth)
         except InvalidInputError as exc:
             raise InvalidInputError("--ground-truth", exc.problem) from None
+        created = _missing_folders(Path(out))  # removed again if refused before any work
         try:
             out_dir = prepare_out(out)  # refuses '' (it would mean the current folder)
             lock = OutputLock.folder(out_dir, command=command).acquire()
         except InvalidInputError as exc:
             raise InvalidInputError("--out", exc.problem) from None
     store = out_dir / STORE_NAME
+    started = False
     try:
         with user_errors():
-            if not resume:  # before any worker starts
-                from ..reproduce.study import _refuse_existing, run_name
-
-                try:
-                    _refuse_existing(store, [run_name(b) for b in sizes])
-                except InvalidInputError as exc:
-                    raise InvalidInputError("--out", exc.problem) from None
+            _check_store(store, sizes, resume)  # before any worker starts
         with interruptible(lambda: _saved(store) + f"; resume with: {resume_command()}") as stop:
             with user_errors(), _dask_errors(executor, address):
                 # Start the workers first: they import torch and build the BAT model while
                 # this process imports the rest.
                 pool = make_executor(executor, workers, address, fast_exit=True)  # type: ignore[arg-type]
+            started = True
             try:
                 if executor == "process":
                     for _ in range(workers or available_cores()):
@@ -150,6 +147,52 @@ def reproduce(
         _print_summary(summary, out_dir, console)
     finally:
         lock.release()
+        if not started:  # refused before any work: leave no trace
+            _remove_empty(created)
+
+
+def _missing_folders(folder: Path) -> list[Path]:
+    """``folder`` and its parents that do not exist yet, deepest first."""
+    out = []
+    with contextlib.suppress(OSError):
+        for p in [folder, *folder.parents]:
+            if p.exists():
+                break
+            out.append(p)
+    return out
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove these folders (deepest first) while they hold nothing but a lock file."""
+    from ..locking import LOCK_NAME
+
+    for folder in folders:
+        try:
+            if {p.name for p in folder.iterdir()} - {LOCK_NAME}:
+                return
+            (folder / LOCK_NAME).unlink(missing_ok=True)
+            folder.rmdir()
+        except OSError:
+            return
+
+
+def _check_store(store: Path, sizes: list[int], resume: bool) -> None:
+    """An existing store is opened and its runs read (refusing a foreign or damaged file, or
+    runs that exist without --resume) before anything starts."""
+    from ..errors import InvalidInputError
+    from ..reproduce.study import _refuse_existing, run_name
+    from ..store import Store
+
+    if not store.exists():
+        return
+    try:
+        if not resume:
+            _refuse_existing(store, [run_name(b) for b in sizes])
+        with Store(store) as s:
+            for b in sizes:
+                s.find_run(run_name(b))  # reads (checks) its config
+    except InvalidInputError as exc:
+        raise InvalidInputError("--out", exc.problem if exc.field == "out" else str(exc)) from None
 
 
 def _saved(store: Path) -> str:
@@ -229,7 +272,13 @@ def _progress_bars(
             with st.lock:
                 if st.done:
                     finished.add(st.batch_size)
-                flight = "done" if st.done else f"{st.in_flight} designs in flight"
+                flight = (
+                    "stopped"
+                    if st.stopped
+                    else "done"
+                    if st.done
+                    else f"{st.in_flight} designs in flight"
+                )
                 bars.update(
                     tasks[st.batch_size],
                     completed=min(st.iteration, max_iterations),

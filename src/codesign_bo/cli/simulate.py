@@ -8,8 +8,9 @@ import time
 
 import typer
 
+from ..errors import InvalidInputError
 from . import app
-from ._common import user_errors
+from ._common import check_figure_file, user_errors, write_atomically
 
 
 def _num(x: float) -> float | None:
@@ -35,25 +36,50 @@ def simulate(
     plot: str | None = typer.Option(None, "--plot", help="Save the time-series plot to this file."),
 ) -> None:
     """Simulate the lab-scale BAT under the paper's vortex-shedding flow; print cost, trim, tension."""
-    with user_errors():
+    flags = {
+        "duration_s": "--duration",
+        "settle_s": "--settle",
+        "x_cm_offset": "--x-cm-offset",
+        "area_h": "--area-h",
+        "theta_sp": "--theta-sp",
+    }
+    with user_errors(flags):
         from ..plants.bat import simulate as run
 
+        # every input and output checked before the simulation
+        for name, v in (
+            ("--x-cm-offset", x_cm_offset),
+            ("--area-h", area_h),
+            ("--theta-sp", theta_sp),
+            ("--duration", duration),
+            ("--settle", settle),
+        ):
+            if not math.isfinite(v):
+                raise InvalidInputError(name, f"must be a finite number, got {v!r}")
+        plot_path = check_figure_file(plot, "--plot") if plot is not None else None
         start = time.perf_counter()
         result = run(
             {"x_cm_offset": x_cm_offset, "area_h": area_h}, theta_sp, duration, settle_s=settle
         )
         wall = time.perf_counter() - start
         trim = result.trim()
-        if plot:
+        if plot_path is not None:
             import matplotlib
 
             matplotlib.use("Agg")
             import matplotlib.pyplot as plt
 
             axes = result.plot()
-            axes[0].figure.tight_layout()
-            axes[0].figure.savefig(plot, dpi=110)
-            plt.close(axes[0].figure)
+            fig = axes[0].figure
+            fig.tight_layout()
+            try:
+                write_atomically(
+                    plot_path, lambda tmp: fig.savefig(tmp, dpi=110, format=plot_path.suffix[1:])
+                )
+            except OSError as exc:
+                raise InvalidInputError("--plot", f"cannot write {plot}: {exc.strerror}") from None
+            finally:
+                plt.close(fig)
         if as_json:
             typer.echo(
                 json.dumps(

@@ -304,6 +304,25 @@ class NestedCoDesign:
             "max_restarts": self.max_restarts,
         }
 
+    def check_store(self, store: Store, resume: bool) -> Any:
+        """The stored run this co-design would continue (None: a new one), checked without
+        writing: it must not exist unless ``resume``, and a resumed run must have this
+        :meth:`config`.  Callers that start several runs check them all first with it."""
+        run = store.find_run(self.run_name)
+        if run is not None and not resume:
+            raise InvalidInputError(
+                "run_name",
+                f"the store already has a run {self.run_name!r}; "
+                "pass resume=True (--resume) to continue it or choose another name",
+            )
+        if run is not None and run.config != self.config():
+            diff = sorted(k for k in self.config() if run.config.get(k) != self.config()[k])
+            raise InvalidInputError(
+                "resume",
+                f"run {self.run_name!r} was made with other settings ({', '.join(diff)})",
+            )
+        return run
+
     def _open_store(self) -> tuple[Store, bool]:
         s = self._store_arg
         if s is None:
@@ -367,24 +386,12 @@ class NestedCoDesign:
                 store.close()
             raise
         try:
-            run = store.find_run(self.run_name)
-            if run is not None and not resume:
-                raise InvalidInputError(
-                    "run_name",
-                    f"the store already has a run {self.run_name!r}; "
-                    "pass resume=True (--resume) to continue it or choose another name",
-                )
+            run = self.check_store(store, resume)
             if run is None:
                 run_id = store.create_run(self.run_name, self.config())
                 opt = self._new_optimizer()
             else:
                 run_id = run.id
-                if run.config != self.config():
-                    diff = sorted(k for k in self.config() if run.config.get(k) != self.config()[k])
-                    raise InvalidInputError(
-                        "resume",
-                        f"run {self.run_name!r} was made with other settings ({', '.join(diff)})",
-                    )
                 store.requeue_running(run_id)
                 history, batches = self._history_from_store(store, run_id)
                 opt = BatchBayesianOptimizer.from_history(

@@ -80,14 +80,13 @@ def prepare_out(out_dir: str | Path) -> Path:
     if isinstance(out_dir, str) and not out_dir.strip():
         raise InvalidInputError("out", "must be a folder name, got an empty string")
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise InvalidInputError("out", f"{str(out)!r} exists and is not a directory")
     try:
+        if out.exists() and not out.is_dir():
+            raise InvalidInputError("out", f"{str(out)!r} exists and is not a directory")
         out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InvalidInputError(
-            "out", f"cannot create {str(out)!r}: {exc.strerror or exc}"
-        ) from None
+    except OSError as exc:  # a name too long, a read-only file system...
+        shown = str(out) if len(str(out)) <= 80 else str(out)[:77] + "..."
+        raise InvalidInputError("out", f"cannot create {shown!r}: {exc.strerror or exc}") from None
     if not os.access(out, os.W_OK | os.X_OK):
         raise InvalidInputError("out", f"{str(out)!r} is not writable")
     return out

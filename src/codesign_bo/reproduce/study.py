@@ -99,6 +99,7 @@ class StudyProgress:
     windows: int = 0
     best: float | None = None
     done: bool = False
+    stopped: bool = False
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
 
@@ -196,6 +197,12 @@ def run_studies(
     times: dict[str, float] = {}
     try:
         studies = {b: build_study(b, settings, executor=pool, store=store) for b in sizes}
+        if store.exists():  # every stored run checked before any study starts
+            from ..store import Store
+
+            with Store(store) as s:
+                for study in studies.values():
+                    study.check_store(s, resume)
 
         def one(b: int) -> CoDesignResult:
             st = states[b]
@@ -227,7 +234,7 @@ def run_studies(
                 )
             except BaseException:
                 with st.lock:
-                    st.done = True
+                    st.stopped = True  # not "done": the progress must not read as finished
                 changed()
                 raise
             with st.lock:

@@ -61,6 +61,24 @@ def dumps(value: Any, *, field: str, allow_nan: bool = False) -> str:
         raise InvalidInputError(field, f"cannot be stored as JSON: {exc}") from None
 
 
-def loads(text: str | None) -> Any:
-    """Decode a stored value (``None`` stays ``None``)."""
-    return None if text is None else json.loads(text)
+def loads(text: str | None, field: str = "store") -> Any:
+    """Decode a stored value (``None`` stays ``None``); a value that is not JSON (a damaged
+    or hand-edited store) is an :class:`InvalidInputError`, not a traceback.
+
+    >>> loads('{"a": 1}'), loads(None)
+    ({'a': 1}, None)
+    >>> loads("{not json")
+    Traceback (most recent call last):
+    ...
+    codesign_bo.errors.InvalidInputError: store: a stored value is not JSON ('{not json': Expecting property name enclosed in double quotes); the store is damaged
+    """
+    if text is None:
+        return None
+    try:
+        return json.loads(text)
+    except (TypeError, ValueError) as exc:
+        shown = repr(text) if len(str(text)) <= 40 else repr(str(text)[:37] + "...")
+        problem = getattr(exc, "msg", str(exc))
+        raise InvalidInputError(
+            field, f"a stored value is not JSON ({shown}: {problem}); the store is damaged"
+        ) from None

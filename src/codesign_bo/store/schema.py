@@ -87,6 +87,29 @@ def _tables(conn: sqlite3.Connection) -> set[str]:
     return {r[0] for r in rows}
 
 
+#: The tables every store has had since schema version 1.
+V1_TABLES = frozenset({"meta", "runs", "batches", "evaluations", "windows"})
+
+
+def check_existing(conn: sqlite3.Connection, where: str) -> None:
+    """Read-only check of an existing file: an empty database, or a codesign-bo store of a
+    version this code reads with all its tables.  Raises :class:`SchemaVersionError`."""
+    tables = _tables(conn)
+    if not tables:
+        return
+    if "meta" not in tables:
+        raise SchemaVersionError(
+            f"{where} is an SQLite database but not a codesign-bo store (no meta table); "
+            "it was left untouched"
+        )
+    _check_version(conn, where)
+    missing = sorted(V1_TABLES - tables)
+    if missing:
+        raise SchemaVersionError(
+            f"{where} is a damaged codesign-bo store: table {', '.join(missing)} is missing"
+        )
+
+
 def ensure_schema(conn: sqlite3.Connection, where: str) -> None:
     """Create the schema in an empty database, or check the version of an existing store.
 
@@ -115,6 +138,10 @@ def ensure_schema(conn: sqlite3.Connection, where: str) -> None:
         raise SchemaVersionError(
             f"{where} is an SQLite database but not a codesign-bo store (no meta table)"
         )
+    _check_version(conn, where)
+
+
+def _check_version(conn: sqlite3.Connection, where: str) -> None:
     row = conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
     if row is None:
         raise SchemaVersionError(f"{where} has a meta table without a schema_version")

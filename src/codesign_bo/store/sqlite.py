@@ -28,7 +28,7 @@ from .records import (
     Window,
     WindowRecord,
 )
-from .schema import ensure_schema
+from .schema import check_existing, ensure_schema
 
 __all__ = ["Store", "TransitionError", "utc_now"]
 
@@ -177,6 +177,10 @@ class Store:
             try:
                 conn.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
                 conn.execute("PRAGMA foreign_keys = ON")
+                if not self._memory and os.path.getsize(self.path) > 0:
+                    # a file that is not ours is refused before anything is written to it
+                    # (switching to WAL rewrites its header)
+                    check_existing(conn, repr(self.path))
                 if not self._memory:
                     mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
                     if mode.lower() != "wal":  # pragma: no cover - e.g. network file systems
@@ -291,7 +295,8 @@ class Store:
 
     @staticmethod
     def _run(row: sqlite3.Row) -> RunRecord:
-        return RunRecord(row["id"], row["name"], row["created_at"], _json.loads(row["config"]))
+        config = _json.loads(row["config"], f"run {row['name']!r} config")
+        return RunRecord(row["id"], row["name"], row["created_at"], config)
 
     # --- batches --------------------------------------------------------------------
     def add_batch(

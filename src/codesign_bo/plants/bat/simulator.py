@@ -20,6 +20,13 @@ from .dynamics import NP, NX, OUTPUT_NAMES, STATE_NAMES
 from .integrator import SAMPLE_DT, get_compiled
 from .parameters import CONTROL_RANGES, PLANT_RANGES, value
 
+#: The longest simulation accepted (s of lab time): 6 h, 432,000 samples; a minute or so of
+#: computing and a few hundred MB of results.  The paper's experiments last 1200 s.
+MAX_DURATION_S = 6 * 3600.0
+
+#: Memory one sample of a result takes (states and outputs, raw and as named series).
+_BYTES_PER_SAMPLE = 8 * 2 * (NX + len(OUTPUT_NAMES) + 2)
+
 __all__ = [
     "PLANT_SPACE",
     "CONTROL_SPACE",
@@ -291,15 +298,36 @@ class SimulationResult:
 
 
 def _n_blocks(duration: float, name: str) -> int:
-    try:
-        duration = float(duration)
-    except (TypeError, ValueError):
-        raise InvalidInputError(name, f"must be a number of seconds, got {duration!r}") from None
+    if isinstance(duration, bool) or not isinstance(duration, int | float | np.number):
+        raise InvalidInputError(name, f"must be a number of seconds, got {duration!r}")
+    duration = float(duration)
     if not math.isfinite(duration) or duration < 0:
         raise InvalidInputError(
             name, f"must be a finite, non-negative number of seconds, got {duration!r}"
         )
+    if duration > MAX_DURATION_S:
+        raise InvalidInputError(
+            name,
+            f"{duration:g} s is more than the limit of {MAX_DURATION_S:g} s of lab time "
+            f"({MAX_DURATION_S / SAMPLE_DT:,.0f} samples, about "
+            f"{MAX_DURATION_S / SAMPLE_DT * _BYTES_PER_SAMPLE / 1e6:,.0f} MB of results)",
+        )
     return int(round(duration / SAMPLE_DT))
+
+
+def _check_x0(x0: Any) -> np.ndarray:
+    try:
+        arr = np.asarray(x0, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError("x0", f"must be {NX} numbers (the state), got {x0!r}") from None
+    if arr.shape != (NX,):
+        raise InvalidInputError(
+            "x0",
+            f"must be the {NX}-element state ({', '.join(STATE_NAMES)}), got shape {arr.shape}",
+        )
+    if not np.all(np.isfinite(arr)):
+        raise InvalidInputError("x0", "must be finite")
+    return arr
 
 
 def _finish(
@@ -366,6 +394,8 @@ def simulate(
     theta = _validate_theta(theta_sp_deg)
     design = PLANT_SPACE.validate(plant_design, field="plant_design")
     n = _n_blocks(duration_s, "duration_s")
+    if x0 is not None:
+        _check_x0(x0)
     if n == 0:
         raise InvalidInputError(
             "duration_s", f"must be at least {SAMPLE_DT:g} s, got {duration_s!r}"
@@ -378,6 +408,8 @@ def simulate(
     trimmed = True
     if x0 is None:
         x0, trimmed = trim_state(p)
+    else:
+        x0 = _check_x0(x0)
     chunk = advance(np.asarray(x0, dtype=float), 0.0, p, n)
     return _finish(chunk, design, theta, n * SAMPLE_DT, n_settle * SAMPLE_DT, trimmed)
 
