@@ -3,10 +3,13 @@
 Version history:
 
 1. ``meta``, ``runs``, ``batches``, ``evaluations``, ``windows``.
+2. ``attempts``: the earlier, failed attempts of an evaluation put back to pending (a lab
+   campaign's ``retry``), each with its reason, result, times and windows, so a retry loses
+   nothing.
 
 Opening a store whose ``meta.schema_version`` is newer than :data:`SCHEMA_VERSION` (or not a
-version at all) raises :class:`SchemaVersionError`; a future version of this module upgrades
-older stores in :func:`ensure_schema`.
+version at all) raises :class:`SchemaVersionError`; an older store is upgraded in place by
+:func:`ensure_schema`, in one transaction (all of the upgrade or none of it).
 """
 
 from __future__ import annotations
@@ -18,11 +21,11 @@ from ..errors import InvalidInputError
 __all__ = ["SCHEMA_VERSION", "SchemaVersionError", "ensure_schema"]
 
 #: The schema version this code writes and understands.
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 APPLICATION = "codesign-bo store"
 
-DDL = """
+V1_DDL = """
 CREATE TABLE meta (
     key   TEXT PRIMARY KEY,
     value TEXT NOT NULL
@@ -74,6 +77,27 @@ CREATE TABLE windows (
 );
 """
 
+#: Version 2: the archive of failed attempts (see the module docstring).
+ATTEMPTS_DDL = """
+CREATE TABLE attempts (
+    evaluation_id  INTEGER NOT NULL REFERENCES evaluations(id),
+    attempt        INTEGER NOT NULL CHECK (attempt >= 0),
+    failure_reason TEXT NOT NULL,
+    result         TEXT,
+    started_at     TEXT,
+    finished_at    TEXT,
+    wall_time_s    REAL,
+    windows        TEXT NOT NULL,
+    retried_at     TEXT NOT NULL,
+    PRIMARY KEY (evaluation_id, attempt)
+);
+"""
+
+DDL = V1_DDL + ATTEMPTS_DDL
+
+#: What upgrades a store of version ``v`` to ``v + 1``.
+MIGRATIONS = {1: ATTEMPTS_DDL}
+
 
 class SchemaVersionError(InvalidInputError):
     """The file is not a codesign-bo store, or one of a schema version this code cannot read."""
@@ -87,61 +111,21 @@ def _tables(conn: sqlite3.Connection) -> set[str]:
     return {r[0] for r in rows}
 
 
-#: The tables every store has had since schema version 1.
-V1_TABLES = frozenset({"meta", "runs", "batches", "evaluations", "windows"})
+def _create(conn: sqlite3.Connection) -> None:
+    for statement in DDL.split(";"):
+        if statement.strip():
+            conn.execute(statement)
+    conn.executemany(
+        "INSERT INTO meta (key, value) VALUES (?, ?)",
+        [("schema_version", str(SCHEMA_VERSION)), ("application", APPLICATION)],
+    )
 
 
-def check_existing(conn: sqlite3.Connection, where: str) -> None:
-    """Read-only check of an existing file: an empty database, or a codesign-bo store of a
-    version this code reads with all its tables.  Raises :class:`SchemaVersionError`."""
-    tables = _tables(conn)
-    if not tables:
-        return
-    if "meta" not in tables:
-        raise SchemaVersionError(
-            f"{where} is an SQLite database but not a codesign-bo store (no meta table); "
-            "it was left untouched"
-        )
-    _check_version(conn, where)
-    missing = sorted(V1_TABLES - tables)
-    if missing:
-        raise SchemaVersionError(
-            f"{where} is a damaged codesign-bo store: table {', '.join(missing)} is missing"
-        )
-
-
-def ensure_schema(conn: sqlite3.Connection, where: str) -> None:
-    """Create the schema in an empty database, or check the version of an existing store.
-
-    ``conn`` must be in autocommit mode (``isolation_level=None``); ``where`` names the store
-    in error messages.
-    """
-    conn.execute("BEGIN IMMEDIATE")
-    try:
-        tables = _tables(conn)
-        if not tables:
-            for statement in DDL.split(";"):
-                if statement.strip():
-                    conn.execute(statement)
-            conn.executemany(
-                "INSERT INTO meta (key, value) VALUES (?, ?)",
-                [("schema_version", str(SCHEMA_VERSION)), ("application", APPLICATION)],
-            )
-            conn.execute("COMMIT")
-            return
-        conn.execute("COMMIT")
-    except BaseException:
-        if conn.in_transaction:
-            conn.execute("ROLLBACK")
-        raise
+def _version(conn: sqlite3.Connection, tables: set[str], where: str) -> int:
     if "meta" not in tables:
         raise SchemaVersionError(
             f"{where} is an SQLite database but not a codesign-bo store (no meta table)"
         )
-    _check_version(conn, where)
-
-
-def _check_version(conn: sqlite3.Connection, where: str) -> None:
     row = conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
     if row is None:
         raise SchemaVersionError(f"{where} has a meta table without a schema_version")
@@ -156,3 +140,57 @@ def _check_version(conn: sqlite3.Connection, where: str) -> None:
         )
     if version < 1:
         raise SchemaVersionError(f"{where} has an unknown schema version {version}")
+    return version
+
+
+#: The tables every store has had since schema version 1.
+V1_TABLES = frozenset({"meta", "runs", "batches", "evaluations", "windows"})
+
+
+def check_existing(conn: sqlite3.Connection, where: str) -> None:
+    """Read-only check of an existing file, before anything is written to it: an empty
+    database, or a codesign-bo store of a version this code reads with all its version-1
+    tables.  Raises :class:`SchemaVersionError`."""
+    tables = _tables(conn)
+    if not tables:
+        return
+    if "meta" not in tables:
+        raise SchemaVersionError(
+            f"{where} is an SQLite database but not a codesign-bo store (no meta table); "
+            "it was left untouched"
+        )
+    _version(conn, tables, where)
+    missing = sorted(V1_TABLES - tables)
+    if missing:
+        raise SchemaVersionError(
+            f"{where} is a damaged codesign-bo store: table {', '.join(missing)} is missing"
+        )
+
+
+def ensure_schema(conn: sqlite3.Connection, where: str) -> None:
+    """Create the schema in an empty database, upgrade an older store, or refuse the file.
+
+    ``conn`` must be in autocommit mode (``isolation_level=None``); ``where`` names the store
+    in error messages.  Creation and each upgrade are one transaction.
+    """
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        tables = _tables(conn)
+        if not tables:
+            _create(conn)
+        else:
+            version = _version(conn, tables, where)
+            for v in range(version, SCHEMA_VERSION):
+                for statement in MIGRATIONS[v].split(";"):
+                    if statement.strip():
+                        conn.execute(statement)
+            if version < SCHEMA_VERSION:
+                conn.execute(
+                    "UPDATE meta SET value = ? WHERE key = 'schema_version'",
+                    (str(SCHEMA_VERSION),),
+                )
+        conn.execute("COMMIT")
+    except BaseException:
+        if conn.in_transaction:
+            conn.execute("ROLLBACK")
+        raise
