@@ -5,7 +5,7 @@ flies trimmed at ``theta_sp`` in the vortex-shedding flow, settles for ``SETTLE_
 of Eq. 42 is integrated over the next ``PERFORM_S`` (the reproduction's window schedule).  The
 search is a dense grid over (x_cm - x_cb, A_H, theta_sp), then bounded Nelder-Mead from the best
 grid points; runs that fail (slack tether, divergence) count as infeasible.  The result is cached
-in ``benchmarks/results/ground_truth.json``, which ``codesign-bo reproduce`` reads to give the
+in ``src/codesign_bo/data/ground_truth.json`` (package data), which ``codesign-bo reproduce`` reads to give the
 regret of what the co-design found.
 
     python benchmarks/ground_truth.py [--workers 2] [--quick]
@@ -25,7 +25,7 @@ from scipy.optimize import minimize
 
 SETTLE_S = 20.0
 PERFORM_S = 40.0
-OUT = Path(__file__).parent / "results" / "ground_truth.json"
+OUT = Path(__file__).resolve().parents[1] / "src" / "codesign_bo" / "data" / "ground_truth.json"
 
 
 def window_cost(point: tuple[float, float, float]) -> float:

@@ -15,8 +15,9 @@ from ..nested.codesign import CoDesignResult
 
 __all__ = ["GROUND_TRUTH", "load_ground_truth", "summarize", "table5", "write_html"]
 
-#: The cached dense-search optimum (``python benchmarks/ground_truth.py`` writes it).
-GROUND_TRUTH = Path(__file__).resolve().parents[3] / "benchmarks" / "results" / "ground_truth.json"
+#: The cached dense-search optimum, shipped inside the package (``python
+#: benchmarks/ground_truth.py`` writes it), so an installed package reports regret too.
+GROUND_TRUTH = Path(__file__).resolve().parents[1] / "data" / "ground_truth.json"
 
 
 def load_ground_truth(path: str | Path | None = None) -> dict[str, Any] | None:
