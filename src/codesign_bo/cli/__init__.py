@@ -39,6 +39,7 @@ def _root(
 
 
 # Command modules register themselves on `app` when imported.
+from . import benchmark as _benchmark  # noqa: E402,F401
 from . import cost as _cost  # noqa: E402,F401
 from . import demo as _demo  # noqa: E402,F401
 from . import reproduce as _reproduce  # noqa: E402,F401

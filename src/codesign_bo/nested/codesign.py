@@ -38,6 +38,7 @@ from ..store import Store
 from ..store.records import EvaluationRecord, Window
 from .inner import OnlineTuner
 from .protocols import Plant
+from .strategies import Strategy, get_strategy
 from .windows import WindowSchedule
 
 __all__ = ["CoDesignResult", "NestedCoDesign", "evaluate_design"]
@@ -178,6 +179,9 @@ class NestedCoDesign:
         Fresh sessions the inner loop may start for the same design after a crash (a lab
         operator relaunching the model); 0 (default) ends the inner loop at the first crash.
         Either way the best setting that ran is the design's result.
+    strategy:
+        Which outer optimizer, inner tuner and space split
+        (:mod:`~codesign_bo.nested.strategies`); default the paper's ``"local-penalization"``.
     select_on_executor:
         Choose each batch on the executor too (True, default): a worker rebuilds the outer
         optimizer from its state and fits the GPs there (identical batches, see
@@ -208,7 +212,9 @@ class NestedCoDesign:
         max_restarts: int = 0,
         keep_series_every: int = 0,
         select_on_executor: bool = True,
+        strategy: str | Strategy = "local-penalization",
     ) -> None:
+        self.strategy = get_strategy(strategy)
         self.plant = plant
         self.plant_space = (
             plant_space if plant_space is not None else getattr(plant, "plant_space", None)
@@ -256,9 +262,11 @@ class NestedCoDesign:
         self.max_restarts = max_restarts
         self.select_on_executor = bool(select_on_executor)
         self.keep_series_every = keep_series_every
+        self.outer_space = self.strategy.outer_space(self.plant_space, self.control_space)
         # validates batch_size, seed, n_initial now rather than mid-run
         self._new_optimizer()
-        self._tuner(0, 0)
+        if self.strategy.inner != "fixed":
+            self._tuner(0, 0)
 
     # ---------------------------------------------------------------- pieces
     def _optimizer_settings(self) -> dict[str, Any]:
@@ -271,12 +279,18 @@ class NestedCoDesign:
         }
 
     def _new_optimizer(self) -> BatchBayesianOptimizer:
-        return BatchBayesianOptimizer(self.plant_space, **self._optimizer_settings())
+        return self.strategy.make_optimizer(self.outer_space, self._optimizer_settings())
 
-    def _tuner(self, iteration: int, index: int) -> OnlineTuner:
-        return OnlineTuner(
+    def _task(self, e: EvaluationRecord) -> tuple[dict[str, float], Any]:
+        """The plant design and inner tuner of one evaluation (the strategy's split)."""
+        plant_design, control = self.strategy.split(e.design, self.plant_space, self.control_space)
+        return plant_design, self._tuner(e.iteration, e.index, control)
+
+    def _tuner(self, iteration: int, index: int, control: Any = None) -> OnlineTuner:
+        return self.strategy.tuner(
             self.control_space,
             self.schedule,
+            control,
             convergence=self.inner_convergence,
             seed=_seed_for(self.seed, iteration, index),
             max_windows=self.max_windows,
@@ -301,6 +315,12 @@ class NestedCoDesign:
             "failure_cost": self.failure_cost,
             "failures": self.failures,
             "max_restarts": self.max_restarts,
+            # only a non-default strategy is recorded, so runs stored before strategies resume
+            **(
+                {}
+                if self.strategy.name == "local-penalization"
+                else {"strategy": self.strategy.config()}
+            ),
         }
 
     def _open_store(self) -> tuple[Store, bool]:
@@ -370,8 +390,8 @@ class NestedCoDesign:
                     )
                 store.requeue_running(run_id)
                 history, batches = self._history_from_store(store, run_id)
-                opt = BatchBayesianOptimizer.from_history(
-                    self.plant_space, history, batches=batches, **self._optimizer_settings()
+                opt = self.strategy.from_history(
+                    self.outer_space, history, batches, self._optimizer_settings()
                 )
             while True:
                 todo = store.evaluations(run_id, state="pending")
@@ -415,11 +435,7 @@ class NestedCoDesign:
         futures: dict[Future, EvaluationRecord] = {}
         for e in todo:
             store.mark_running(e.id)
-            futures[
-                executor.submit(
-                    evaluate_design, self.plant, e.design, self._tuner(e.iteration, e.index)
-                )
-            ] = e
+            futures[executor.submit(evaluate_design, self.plant, *self._task(e))] = e
         remaining = set(futures)
         while remaining:
             done, remaining = wait(remaining, return_when=FIRST_COMPLETED)

@@ -1,0 +1,7 @@
+"""The strategies benchmark (``codesign-bo benchmark`` and ``codesign-bo recommend``).
+
+:mod:`.problems` (the plants with their budgets and ground truth), :mod:`.tasks` (one
+(strategy, batch size, seed) run and its metrics), :mod:`.runner` (tasks on a pool or Dask, a
+resumable store), :mod:`.report` (statistics, figures, the claim-by-claim table) and
+:mod:`.recommend` (the cheapest way to a target regret).
+"""

@@ -1,0 +1,147 @@
+"""The benchmark's problems: a plant with its budgets, stopping rules, ground truth and prices.
+
+``bat``: the paper's case study with the reproduction's settings
+(:class:`~codesign_bo.reproduce.study.StudySettings`; ``quick`` its reduced budget) and the
+cached dense-search ground truth (:func:`~codesign_bo.reproduce.report.load_ground_truth`).
+``spring-mass``: the user-written example plant of ``examples/spring_mass`` with its own
+schedule and its known optimum in closed form (a steady-state cost minimized exactly).
+
+Every experiment of a nested strategy lasts the schedule's ``total_s`` (Table 4's T_exp = 1200 s
+on the BAT); an evaluation of the joint strategy is one window (settle + perform).  The
+economic model (Eq. 46 to 50) prices each with that experiment length.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from .. import economics
+from ..bo.stopping import ConvergenceRule
+from ..errors import InvalidInputError
+from ..nested.extremum import ExtremumSeekingSettings
+from ..nested.windows import WindowSchedule
+
+__all__ = ["PLANTS", "Problem", "load_problem"]
+
+PLANTS = ("bat", "spring-mass")
+
+#: the repository root (for ``examples/``), when running from a checkout
+_ROOT = Path(__file__).resolve().parents[3]
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Everything a benchmark task needs besides the strategy, batch size and seed."""
+
+    name: str
+    quick: bool
+    schedule: WindowSchedule
+    convergence: ConvergenceRule
+    inner_convergence: ConvergenceRule
+    max_windows: int | None
+    n_initial: int
+    failures: str
+    max_restarts: int
+    extremum_seeking: ExtremumSeekingSettings
+    optimum_cost: float | None
+    ground_truth: dict[str, Any] = field(default_factory=dict)
+
+    def plant(self) -> Any:
+        """A fresh plant (imported here, so a worker builds it where it runs)."""
+        if self.name == "bat":
+            from ..plants.bat import BATPlant
+
+            return BATPlant(theta_sp_start=10.0)
+        return _spring_mass().SpringMassPlant()
+
+    def cost_parameters(self, joint: bool) -> economics.CostParameters:
+        """Table 4 with this problem's experiment length (one window for the joint strategy)."""
+        t_exp = self.schedule.window_s if joint else self.schedule.total_s
+        return economics.CostParameters(t_exp_s=t_exp)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "quick": self.quick,
+            "schedule": self.schedule.__dict__,
+            "convergence": self.convergence.__dict__,
+            "inner_convergence": self.inner_convergence.__dict__,
+            "max_windows": self.max_windows,
+            "n_initial": self.n_initial,
+            "failures": self.failures,
+            "max_restarts": self.max_restarts,
+            "extremum_seeking": self.extremum_seeking.to_dict(),
+            "optimum_cost": self.optimum_cost,
+        }
+
+
+def _spring_mass() -> Any:
+    if str(_ROOT) not in sys.path:
+        sys.path.insert(0, str(_ROOT))
+    try:
+        from examples.spring_mass import plant
+    except ImportError:  # an installed package without the examples
+        raise InvalidInputError(
+            "--plant", "spring-mass needs the repository's examples/ folder"
+        ) from None
+    return plant
+
+
+def load_problem(name: str, *, quick: bool = False) -> Problem:
+    """The problem called ``name`` (``bat`` or ``spring-mass``), full or ``quick`` budget."""
+    if name == "bat":
+        from ..reproduce.report import load_ground_truth
+        from ..reproduce.study import StudySettings
+
+        s = StudySettings.quick() if quick else StudySettings()
+        gt = load_ground_truth()
+        j_star = gt["optimum"]["J"] if gt else None
+        if j_star is not None and quick:  # shorter windows: J* scaled by the performance time
+            j_star *= s.perform_s / gt["perform_s"]
+        return Problem(
+            name="bat",
+            quick=quick,
+            schedule=s.schedule(),
+            convergence=ConvergenceRule(
+                epsilon=s.epsilon, n=2, relative=True, max_iterations=s.max_iterations
+            ),
+            inner_convergence=ConvergenceRule(epsilon=s.inner_epsilon, n=2, relative=True),
+            max_windows=s.max_windows,
+            n_initial=s.n_initial,
+            failures=s.failures,
+            max_restarts=s.max_restarts,
+            extremum_seeking=ExtremumSeekingSettings.for_bat(),
+            optimum_cost=j_star,
+            ground_truth=gt["optimum"] if gt else {},
+        )
+    if name == "spring-mass":
+        sm = _spring_mass()
+        plant = sm.SpringMassPlant()
+        schedule = WindowSchedule(settle_s=8.0, perform_s=10.0, total_s=216.0)
+        opt = sm.known_optimum(plant)
+        p = Problem(
+            name="spring-mass",
+            quick=quick,
+            schedule=schedule,
+            # as examples/spring_mass/run.py: Eq. 24 over 3 iterations (the cost is flat)
+            convergence=ConvergenceRule(epsilon=1e-3, n=3, relative=True, max_iterations=8),
+            inner_convergence=ConvergenceRule(epsilon=1e-3, relative=True),
+            max_windows=None,
+            n_initial=2,
+            failures="exclude",
+            max_restarts=0,
+            # one sample per period of the 10 s multisine (as 1 s = one flow period on the
+            # BAT); a dither of 60 s, far below the mount's 1.5 Hz mode
+            extremum_seeking=ExtremumSeekingSettings(
+                sample_s=10.0, amplitude=1.5, omega_d=0.1, omega_h=0.03, gain=4.0, start=10.0
+            ),
+            optimum_cost=schedule.perform_s * opt["cost_rate"],
+            ground_truth=dict(opt),
+        )
+        if quick:
+            p = replace(p, convergence=replace(p.convergence, max_iterations=4), max_windows=6)
+        return p
+    raise InvalidInputError("--plant", f"must be one of {', '.join(PLANTS)}, got {name!r}")

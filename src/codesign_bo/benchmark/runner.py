@@ -1,0 +1,129 @@
+"""Run benchmark tasks on a process pool or a Dask cluster; keep every result in a store.
+
+Every (strategy, batch size, seed) is an independent task (:func:`~.tasks.run_task`), submitted
+at once to the executor of :func:`~codesign_bo.execution.make_executor`.  Each finished task is
+written to ``DIR/benchmark.sqlite`` (:class:`~codesign_bo.store.Store`: one run per task, named
+``strategy/bN/sS``, its config holding the task and its metrics) as soon as it ends, so an
+interrupted benchmark loses at most the tasks in flight and ``resume=True`` runs only the
+missing ones.  A run named ``benchmark`` records the problem; a resumed benchmark must match.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Executor, wait
+from pathlib import Path
+from typing import Any
+
+from ..errors import InvalidInputError
+from ..execution import make_executor
+from ..store import Store
+from .problems import load_problem
+from .tasks import Task, run_task
+
+__all__ = ["STORE_NAME", "load_results", "run_benchmark"]
+
+STORE_NAME = "benchmark.sqlite"
+_META = "benchmark"
+
+
+def _problem_meta(plant: str, quick: bool) -> dict[str, Any]:
+    return {
+        "plant": plant,
+        "quick": bool(quick),
+        "problem": load_problem(plant, quick=quick).to_dict(),
+    }
+
+
+def load_results(out: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The problem and every finished task's metrics stored in ``out``."""
+    path = Path(out) / STORE_NAME
+    if not path.is_file():
+        raise InvalidInputError("--results", f"no benchmark store {str(path)!r}")
+    with Store(path) as store:
+        runs = store.runs()
+    meta = next((r.config for r in runs if r.name == _META), None)
+    if meta is None:
+        raise InvalidInputError("--results", f"{str(path)!r} holds no benchmark")
+    rows = [r.config["metrics"] for r in runs if r.name != _META and "metrics" in r.config]
+    return meta, sorted(rows, key=lambda m: (m["strategy"], m["batch_size"], m["seed"]))
+
+
+def run_benchmark(
+    tasks: Sequence[Task],
+    plant: str,
+    out: str | Path,
+    *,
+    quick: bool = False,
+    executor: str | Executor = "process",
+    workers: int | None = None,
+    address: str | None = None,
+    resume: bool = False,
+    on_done: Callable[[Task, dict[str, Any], int, int], None] | None = None,
+) -> tuple[list[dict[str, Any]], dict[str, float]]:
+    """Run the ``tasks`` not yet in the store of ``out``; returns this call's results and times.
+
+    ``on_done(task, metrics, done, total)`` is called in this process as each task finishes.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InvalidInputError("--out", f"{str(out)!r} exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    meta = _problem_meta(plant, quick)
+    t0 = time.perf_counter()
+    with Store(out / STORE_NAME) as store:
+        old = store.find_run(_META)
+        if old is None:
+            store.create_run(_META, meta)
+        else:
+            if not resume:
+                raise InvalidInputError(
+                    "--out",
+                    f"{str(out)!r} already holds a benchmark; pass --resume to add to it or "
+                    "choose another --out directory",
+                )
+            if old.config != meta:
+                raise InvalidInputError(
+                    "--resume",
+                    f"the benchmark in {str(out)!r} was made for --plant {old.config['plant']}"
+                    f"{' --quick' if old.config['quick'] else ''}, not this one",
+                )
+        done = {r.name for r in store.runs()}
+        todo = [t for t in _unique(tasks) if t.name not in done]
+        results: list[dict[str, Any]] = []
+        own = not isinstance(executor, Executor)
+        pool = (
+            make_executor(executor, workers, address, fast_exit=True)  # type: ignore[arg-type]
+            if own
+            else executor
+        )
+        try:
+            futures = {pool.submit(run_task, t.to_dict(), plant, quick): t for t in todo}
+            remaining = set(futures)
+            while remaining:
+                finished, remaining = wait(remaining, return_when=FIRST_COMPLETED)
+                for fut in sorted(finished, key=lambda f: futures[f]):
+                    task = futures[fut]
+                    try:
+                        m = fut.result()
+                    except InvalidInputError:
+                        raise
+                    except Exception as exc:  # the executor failed (a worker died)
+                        m = {**task.to_dict(), "error": f"{type(exc).__name__}: {exc}"}
+                    if "error" not in m:
+                        store.create_run(task.name, {"task": task.to_dict(), "metrics": m})
+                    results.append(m)
+                    if on_done:
+                        on_done(task, m, len(results), len(todo))
+        finally:
+            if own:
+                pool.shutdown(wait=True, cancel_futures=True)
+    return results, {"total_s": time.perf_counter() - t0, "tasks": len(todo)}
+
+
+def _unique(tasks: Iterable[Task]) -> list[Task]:
+    seen: dict[str, Task] = {}
+    for t in tasks:
+        seen.setdefault(t.name, t)
+    return sorted(seen.values())

@@ -1,0 +1,139 @@
+"""One benchmark task: a (strategy, batch size, seed) co-design run and its metrics.
+
+:func:`run_task` is the worker function: it takes and returns plain data, runs the nested loop
+serially inside its worker (an in-memory store, batches chosen in place), so a task's result
+depends only on its key and the problem, whatever executor runs it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import traceback
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from .. import economics
+from ..errors import InvalidInputError
+from .problems import load_problem
+
+__all__ = ["Task", "run_task", "metrics_of"]
+
+
+@dataclass(frozen=True, order=True)
+class Task:
+    """The key of one run."""
+
+    strategy: str
+    batch_size: int
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return f"{self.strategy}/b{self.batch_size}/s{self.seed}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"strategy": self.strategy, "batch_size": self.batch_size, "seed": self.seed}
+
+
+def run_task(task: Mapping[str, Any], plant: str, quick: bool) -> dict[str, Any]:
+    """Worker task: run one strategy to its stopping rule; returns its metrics (never raises)."""
+    t0 = time.perf_counter()
+    warnings.filterwarnings("ignore", message="The balance properties of Sobol")
+    warnings.filterwarnings("ignore", category=RuntimeWarning, module="botorch")
+    try:
+        from ..nested.codesign import Callbacks, NestedCoDesign
+        from ..nested.strategies import get_strategy
+
+        problem = load_problem(plant, quick=quick)
+        strategy = get_strategy(task["strategy"], extremum_seeking=problem.extremum_seeking)
+        codesign = NestedCoDesign(
+            problem.plant(),
+            batch_size=int(task["batch_size"]),
+            schedule=problem.schedule,
+            executor="serial",
+            seed=int(task["seed"]),
+            n_initial=problem.n_initial,
+            convergence=problem.convergence,
+            inner_convergence=problem.inner_convergence,
+            max_windows=problem.max_windows,
+            failures=problem.failures,
+            max_restarts=problem.max_restarts,
+            select_on_executor=False,
+            strategy=strategy,
+            run_name=Task(**task).name,
+        )
+        windows = [0]
+
+        def on_evaluation(e: Any, res: Mapping[str, Any]) -> None:
+            windows[0] += len(res.get("windows") or [])
+
+        result = codesign.run(callbacks=Callbacks(on_evaluation=on_evaluation))
+        out = metrics_of(result, problem, strategy.joint, windows=windows[0])
+    except InvalidInputError:
+        raise
+    except Exception as exc:  # a bug in a strategy must not end the benchmark
+        out = {"error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(limit=8)}
+    out.update(dict(task))
+    out["wall_time_s"] = time.perf_counter() - t0
+    out["worker_pid"] = os.getpid()
+    return out
+
+
+def metrics_of(result: Any, problem: Any, joint: bool, *, windows: int = 0) -> dict[str, Any]:
+    """The metrics of one run (see the module docstring of :mod:`codesign_bo.benchmark`)."""
+    j_star = problem.optimum_cost
+    params = problem.cost_parameters(joint)
+    b = int(result.batch_size)
+    per_iteration = economics.c_total(b, 1, params).total
+    rows = sorted(result.history, key=lambda h: (h["iteration"], h["index"]))
+    trace = []
+    best = math.inf
+    n_exp = 0
+    for it in range(result.iterations):
+        mine = [h for h in rows if h["iteration"] == it]
+        if not mine:
+            continue
+        n_exp += len(mine)
+        for h in mine:
+            if h["state"] == "complete" and h["cost"] is not None:
+                best = min(best, float(h["cost"]))
+        trace.append(
+            {
+                "iteration": it + 1,
+                "experiments": n_exp,
+                "usd": per_iteration * (it + 1),
+                "best_cost": best if math.isfinite(best) else None,
+                "regret": (best - j_star) if (j_star is not None and math.isfinite(best)) else None,
+            }
+        )
+    r = params.rates()
+    lab_hours = sum(
+        r["t_setup_h"] + n * (r["t_exp_h"] + r["t_reconfig_h"])
+        for n in _per_iteration_counts(rows, result.iterations)
+    )
+    return {
+        "iterations": result.iterations,
+        "converged": bool(result.converged),
+        "stop_reason": result.stop_reason,
+        "experiments": result.evaluations,
+        "failures": result.failures,
+        "inner_windows": windows,
+        "lab_hours": lab_hours,
+        "best_cost": result.best_cost,
+        "best_design": result.best_design,
+        "best_control": result.best_control,
+        "regret": (result.best_cost - j_star)
+        if (j_star is not None and result.best_cost is not None)
+        else None,
+        "priced_cost_usd": economics.c_total(b, max(result.iterations, 1), params).total,
+        "t_exp_s": params.t_exp_s,
+        "trace": trace,
+    }
+
+
+def _per_iteration_counts(rows: list[dict[str, Any]], iterations: int) -> list[int]:
+    return [sum(h["iteration"] == it for h in rows) for it in range(iterations)]

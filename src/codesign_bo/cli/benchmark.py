@@ -1,0 +1,253 @@
+"""``codesign-bo benchmark`` and ``codesign-bo recommend``: the strategies compared across seeds."""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+from pathlib import Path
+
+import typer
+
+from . import app
+from ._common import user_errors
+
+#: batch sizes of each strategy when --batch-sizes is not given
+DEFAULT_BATCH_SIZES = {
+    "local-penalization": (1, 3, 4, 8),
+    "qlognei": (4,),
+    "thompson": (4,),
+    "joint-qlognei": (4,),
+    "random": (4,),
+}
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0-19"``, ``"0,3,5"`` or ``"0-4,9"`` as a sorted list of distinct seeds."""
+    from ..errors import InvalidInputError
+
+    out: set[int] = set()
+    try:
+        for part in text.replace(" ", "").split(","):
+            if not part:
+                continue
+            if "-" in part:
+                a, b = (int(x) for x in part.split("-", 1))
+                if b < a:
+                    raise ValueError
+                out.update(range(a, b + 1))
+            else:
+                out.add(int(part))
+    except ValueError:
+        raise InvalidInputError(
+            "--seeds", f"must be non-negative integers or ranges like 0-19, got {text!r}"
+        ) from None
+    if not out or min(out) < 0:
+        raise InvalidInputError("--seeds", f"must be non-negative integers, got {text!r}")
+    return sorted(out)
+
+
+def _parse_list(text: str, field: str) -> list[str]:
+    return [s for s in text.replace(" ", "").split(",") if s]
+
+
+@app.command()
+def benchmark(
+    strategies: str = typer.Option(
+        "local-penalization,doe-es,qlognei,thompson,joint-qlognei,random",
+        "--strategies",
+        help="Comma-separated strategies.",
+    ),
+    batch_sizes: str = typer.Option(
+        None,
+        "--batch-sizes",
+        help="Batch sizes of the BO strategies (default: 1,3,4,8 for local-penalization, 4 for "
+        "the others); doe-es uses --doe-batch-size.",
+    ),
+    seeds: str = typer.Option("0-19", "--seeds", help="Seeds, e.g. 0-19 or 0,2,5."),
+    plant: str = typer.Option("bat", "--plant", help="bat or spring-mass."),
+    workers: int = typer.Option(
+        None, "--workers", min=1, help="Worker processes (default: one per core)."
+    ),
+    executor: str = typer.Option("process", "--executor", help="process, serial or dask."),
+    address: str = typer.Option(None, "--address", help="Dask scheduler address HOST:PORT."),
+    out: Path = typer.Option(Path("benchmark"), "--out", help="Output directory (store, report)."),
+    resume: bool = typer.Option(
+        False, "--resume", help="Keep the stored tasks; run the missing ones."
+    ),
+    quick: bool = typer.Option(False, "--quick", help="Reduced budgets (tests, smoke runs)."),
+    doe_batch_size: int = typer.Option(
+        9, "--doe-batch-size", min=1, help="Designs per G-optimal batch."
+    ),
+) -> None:
+    """Run every (strategy, batch size, seed) as an independent task; write results.json, figures, report.html."""
+    import statistics
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from ..benchmark.problems import PLANTS, load_problem
+    from ..benchmark.report import write_report
+    from ..benchmark.runner import STORE_NAME, load_results, run_benchmark
+    from ..benchmark.tasks import Task
+    from ..errors import InvalidInputError
+    from ..nested.strategies import STRATEGY_NAMES
+
+    console = Console(stderr=True)
+    with user_errors():
+        names = _parse_list(strategies, "--strategies")
+        bad = [n for n in names if n not in STRATEGY_NAMES]
+        if bad or not names:
+            raise InvalidInputError(
+                "--strategies",
+                f"unknown {', '.join(bad) or '(none)'}; choose from {', '.join(STRATEGY_NAMES)}",
+            )
+        if plant not in PLANTS:
+            raise InvalidInputError("--plant", f"must be one of {', '.join(PLANTS)}, got {plant!r}")
+        if executor not in ("process", "serial", "dask"):
+            raise InvalidInputError(
+                "--executor", f"must be process, serial or dask, got {executor!r}"
+            )
+        if address and executor != "dask":
+            raise InvalidInputError("--address", "needs --executor dask")
+        if executor == "serial" and workers not in (None, 1):
+            raise InvalidInputError("--workers", "the serial executor has one worker")
+        sizes = None
+        if batch_sizes is not None:
+            from .reproduce import _parse_sizes
+
+            try:
+                sizes = _parse_sizes(batch_sizes)
+            except InvalidInputError:
+                raise InvalidInputError(
+                    "--batch-sizes",
+                    f"must be comma-separated positive integers, got {batch_sizes!r}",
+                ) from None
+        seed_list = parse_seeds(seeds)
+        if "doe-es" in names and doe_batch_size < 8:
+            raise InvalidInputError(
+                "--doe-batch-size",
+                "the G-optimal batch of a quadratic in 2 variables needs at least 8 designs",
+            )
+        load_problem(plant, quick=quick)  # a missing examples/ folder is reported now
+        tasks = [
+            Task(s, b, seed)
+            for s in names
+            for b in ((doe_batch_size,) if s == "doe-es" else (sizes or DEFAULT_BATCH_SIZES[s]))
+            for seed in seed_list
+        ]
+        command = "codesign-bo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        with Progress(
+            TextColumn("[bold]benchmark"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[last]}"),
+            TimeElapsedColumn(),
+            console=console,
+        ) as bars:
+            bar = bars.add_task("tasks", total=None, last="")
+
+            def on_done(task, m, done, total):  # noqa: ANN001
+                regret = m.get("regret")
+                last = (
+                    f"{task.name}: error {m['error'][:60]}"
+                    if "error" in m
+                    else f"{task.name}: {m['iterations']} it, regret "
+                    + ("-" if regret is None else f"{regret:.3g}")
+                    + f", {m['wall_time_s']:.1f} s"
+                )
+                bars.update(bar, total=total, completed=done, last=last)
+
+            try:
+                results, times = run_benchmark(
+                    tasks,
+                    plant,
+                    out,
+                    quick=quick,
+                    executor=executor,
+                    workers=workers,
+                    address=address,
+                    resume=resume,
+                    on_done=on_done,
+                )
+            except KeyboardInterrupt:
+                console.print(
+                    f"interrupted: the finished tasks are in {out / STORE_NAME}; "
+                    "rerun the same command with --resume to continue"
+                )
+                raise typer.Exit(code=130) from None
+        meta, rows = load_results(out)
+        task_times = [r["wall_time_s"] for r in rows]
+        times.update(
+            {
+                "task_median_s": statistics.median(task_times) if task_times else None,
+                "task_max_s": max(task_times) if task_times else None,
+                "task_sum_s": sum(task_times),
+            }
+        )
+        write_report(rows, meta, out, {"command": command, "wall_time_s": times})
+    errors = [r for r in results if "error" in r]
+    console.print(
+        f"benchmark: {len(results)} tasks run ({len(rows)} stored, {len(errors)} failed) in "
+        f"{times['total_s']:.1f} s; per task median {times['task_median_s'] or 0:.1f} s, "
+        f"max {times['task_max_s'] or 0:.1f} s; report: {out / 'report.html'}"
+    )
+    if errors:
+        for e in errors[:5]:
+            console.print(f"  {e['strategy']}/b{e['batch_size']}/s{e['seed']}: {e['error']}")
+        raise typer.Exit(code=1)
+
+
+@app.command()
+def recommend(
+    results: Path = typer.Option(..., "--results", help="A benchmark output directory."),
+    target_regret: float = typer.Option(
+        None, "--target-regret", help="Target regret (default: 1 % of the optimum cost J*)."
+    ),
+    n_boot: int = typer.Option(2000, "--n-boot", min=10, help="Bootstrap resamples over seeds."),
+) -> None:
+    """The strategy and batch size minimizing the expected priced cost of reaching the target regret."""
+    import math
+
+    from ..benchmark.recommend import recommend as rec
+    from ..benchmark.runner import load_results
+    from ..errors import InvalidInputError
+
+    with user_errors():
+        meta, rows = load_results(results)
+        if not rows:
+            raise InvalidInputError("--results", f"{str(results)!r} holds no finished task")
+        target = target_regret
+        if target is None:
+            j = meta["problem"].get("optimum_cost")
+            if j is None:
+                raise InvalidInputError(
+                    "--target-regret", "needed: this benchmark has no ground truth"
+                )
+            target = 0.01 * abs(j)
+        if not math.isfinite(target) or target < 0:
+            raise InvalidInputError(
+                "--target-regret", f"must be a non-negative number, got {target!r}"
+            )
+        out = rec(rows, target, n_boot=n_boot)
+    (results / "recommendation.json").write_text(json.dumps(out, indent=1) + "\n")
+    typer.echo(
+        f"target regret {out['target_regret']:.4g} ({out['n_boot']} bootstrap resamples over seeds)"
+    )
+    typer.echo(
+        f"{'strategy':<20}{'N':>3}{'reached':>10}{'E[cost] $':>14}{'95% interval $':>26}{'P(best)':>9}"
+    )
+    for c in out["cells"]:
+        ci = c["ci95_usd"]
+        ci_s = "-" if ci is None else f"{ci[0]:,.0f} - {ci[1]:,.0f}"
+        typer.echo(
+            f"{c['strategy']:<20}{c['batch_size']:>3}{c['reached']:>5}/{c['seeds']:<4}"
+            f"{c['expected_cost_usd']:>14,.0f}{ci_s:>26}{c['p_best']:>9.2f}"
+        )
+    b = out["best"]
+    typer.echo(
+        "recommendation: none of the strategies reached the target"
+        if b is None
+        else f"recommendation: {b['strategy']} with batch size {b['batch_size']}, expected "
+        f"${b['expected_cost_usd']:,.0f} to reach regret {out['target_regret']:.4g}"
+    )

@@ -1,0 +1,178 @@
+"""Co-design strategies: one place mapping a name to (outer optimizer, inner tuner, space split).
+
+:class:`~codesign_bo.nested.codesign.NestedCoDesign` runs every strategy through the same loop,
+plant protocol and store; a strategy only decides
+
+* the **outer optimizer** over the outer space: :class:`~codesign_bo.bo.optimizer.
+  BatchBayesianOptimizer` with one of the engine's batch rules, or the G-optimal design of
+  experiments of the paper's baseline (:class:`~codesign_bo.bo.doe.GOptimalDesign`);
+* the **inner tuner** that turns one plant design into a cost: online BO over the windows of the
+  session (:class:`~codesign_bo.nested.inner.OnlineTuner`, the paper's inner loop), extremum
+  seeking (:class:`~codesign_bo.nested.extremum.ExtremumSeekingTuner`, the baseline's), or one
+  window at a control setting chosen by the outer optimizer
+  (:class:`~codesign_bo.nested.extremum.FixedControlTuner`);
+* the **space split**: nested strategies search the plant space outside and the control space
+  inside; the joint one searches plant x control outside, and each evaluation is one experiment.
+
+========================  ===============================================  =================
+name                      outer optimizer                                  inner tuner
+========================  ===============================================  =================
+``local-penalization``    BO, local penalization (the paper, Algorithm 3)  online BO
+``qlognei``               BO, sequential greedy qLogNoisyEI (BoTorch)      online BO
+``thompson``              BO, Thompson sampling                            online BO
+``random``                random search (uniform designs)                  online BO
+``doe-es``                G-optimal DoE, shrinking box ([joe-ifac2017])    extremum seeking
+``joint-qlognei``         BO over plant x control, qLogNoisyEI             one fixed window
+========================  ===============================================  =================
+
+>>> s = get_strategy("joint-qlognei")
+>>> from codesign_bo import Space
+>>> outer = s.outer_space(Space({"k": (1.0, 2.0)}), Space({"g": (0.0, 1.0)}))
+>>> outer.names
+('k', 'g')
+>>> s.split({"k": 1.5, "g": 0.2}, Space({"k": (1.0, 2.0)}), Space({"g": (0.0, 1.0)}))
+({'k': 1.5}, {'g': 0.2})
+>>> get_strategy("annealing")
+Traceback (most recent call last):
+...
+codesign_bo.errors.InvalidInputError: strategy: unknown 'annealing'; choose one of local-penalization, doe-es, qlognei, thompson, joint-qlognei, random
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+from ..errors import InvalidInputError
+from ..space import Space
+from .extremum import ExtremumSeekingSettings, ExtremumSeekingTuner, FixedControlTuner
+from .inner import OnlineTuner
+from .windows import WindowSchedule
+
+__all__ = ["STRATEGY_NAMES", "Strategy", "get_strategy"]
+
+#: The strategies, in the order reports list them.
+STRATEGY_NAMES = ("local-penalization", "doe-es", "qlognei", "thompson", "joint-qlognei", "random")
+
+
+@dataclass(frozen=True)
+class Strategy:
+    """What a strategy is made of; see the module docstring's table."""
+
+    name: str
+    outer: str  # "bo" or "doe"
+    batch_rule: str | None
+    inner: str  # "bo", "es" or "fixed"
+    joint: bool = False
+    extremum_seeking: ExtremumSeekingSettings | None = None
+
+    def config(self) -> dict[str, Any]:
+        return asdict(self)
+
+    # ------------------------------------------------------------ spaces
+    def outer_space(self, plant_space: Space, control_space: Space) -> Space:
+        """The space the outer optimizer searches."""
+        if not self.joint:
+            return plant_space
+        return Space([*plant_space.parameters, *control_space.parameters])
+
+    def split(
+        self, design: Mapping[str, float], plant_space: Space, control_space: Space
+    ) -> tuple[dict[str, float], dict[str, float] | None]:
+        """An outer design as (plant design, fixed control setting or None)."""
+        plant = {k: float(design[k]) for k in plant_space.names}
+        if not self.joint:
+            return plant, None
+        return plant, {k: float(design[k]) for k in control_space.names}
+
+    # ------------------------------------------------------------ outer
+    @property
+    def optimizer_class(self) -> type:
+        if self.outer == "doe":
+            from ..bo.doe import GOptimalDesign
+
+            return GOptimalDesign
+        from ..bo.optimizer import BatchBayesianOptimizer
+
+        return BatchBayesianOptimizer
+
+    def optimizer_settings(self, settings: Mapping[str, Any]) -> dict[str, Any]:
+        """The loop's settings plus what this strategy adds (the batch rule)."""
+        out = dict(settings)
+        if self.outer == "bo" and self.batch_rule != "local-penalization":
+            out["batch_rule"] = self.batch_rule
+        return out
+
+    def make_optimizer(self, space: Space, settings: Mapping[str, Any]) -> Any:
+        """A new outer optimizer over ``space``."""
+        cls = self.optimizer_class
+        try:
+            return cls(space, **self.optimizer_settings(settings))
+        except TypeError as exc:  # an engine without batch rules
+            if "batch_rule" in str(exc):
+                raise InvalidInputError(
+                    "strategy",
+                    f"{self.name!r} needs the engine's batch rule {self.batch_rule!r}, which "
+                    "this version of BatchBayesianOptimizer does not have",
+                ) from None
+            raise
+
+    def from_history(
+        self, space: Space, history: Any, batches: Any, settings: Mapping[str, Any]
+    ) -> Any:
+        """The outer optimizer rebuilt from a stored run (resume)."""
+        return self.optimizer_class.from_history(
+            space, history, batches=batches, **self.optimizer_settings(settings)
+        )
+
+    # ------------------------------------------------------------ inner
+    def tuner(
+        self,
+        control_space: Space,
+        schedule: WindowSchedule,
+        control: Mapping[str, float] | None,
+        **settings: Any,
+    ) -> Any:
+        """The inner tuner of one evaluation (``settings``: the OnlineTuner's keywords)."""
+        if self.inner == "fixed":
+            if control is None:
+                raise InvalidInputError("strategy", f"{self.name!r} needs a control setting")
+            return FixedControlTuner(schedule, control)
+        if self.inner == "es":
+            return ExtremumSeekingTuner(
+                control_space,
+                schedule,
+                self.extremum_seeking,
+                max_restarts=settings.get("max_restarts", 0),
+            )
+        return OnlineTuner(control_space, schedule, **settings)
+
+
+_STRATEGIES = {
+    "local-penalization": Strategy("local-penalization", "bo", "local-penalization", "bo"),
+    "doe-es": Strategy(
+        "doe-es", "doe", None, "es", extremum_seeking=ExtremumSeekingSettings.for_bat()
+    ),
+    "qlognei": Strategy("qlognei", "bo", "qlognei", "bo"),
+    "thompson": Strategy("thompson", "bo", "thompson", "bo"),
+    "joint-qlognei": Strategy("joint-qlognei", "bo", "qlognei", "fixed", joint=True),
+    "random": Strategy("random", "bo", "random", "bo"),
+}
+
+
+def get_strategy(
+    name: str | Strategy, *, extremum_seeking: ExtremumSeekingSettings | None = None
+) -> Strategy:
+    """The strategy called ``name`` (``extremum_seeking`` replaces doe-es's settings)."""
+    if isinstance(name, Strategy):
+        s = name
+    elif name in _STRATEGIES:
+        s = _STRATEGIES[name]
+    else:
+        raise InvalidInputError(
+            "strategy", f"unknown {name!r}; choose one of {', '.join(STRATEGY_NAMES)}"
+        )
+    if extremum_seeking is not None and s.inner == "es":
+        s = replace(s, extremum_seeking=extremum_seeking)
+    return s
