@@ -50,28 +50,16 @@ def load_results(out: str | Path) -> tuple[dict[str, Any], list[dict[str, Any]]]
     return meta, sorted(rows, key=lambda m: (m["strategy"], m["batch_size"], m["seed"]))
 
 
-def run_benchmark(
-    tasks: Sequence[Task],
-    plant: str,
-    out: str | Path,
-    *,
-    quick: bool = False,
-    executor: str | Executor = "process",
-    workers: int | None = None,
-    address: str | None = None,
-    resume: bool = False,
-    on_done: Callable[[Task, dict[str, Any], int, int], None] | None = None,
-) -> tuple[list[dict[str, Any]], dict[str, float]]:
-    """Run the ``tasks`` not yet in the store of ``out``; returns this call's results and times.
-
-    ``on_done(task, metrics, done, total)`` is called in this process as each task finishes.
-    """
+def check_out(out: str | Path, plant: str, *, quick: bool, resume: bool) -> Path:
+    """Create ``out`` with its store, or check that its benchmark may be resumed; returns it."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InvalidInputError("--out", f"{str(out)!r} exists and is not a directory")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidInputError("--out", f"cannot create {str(out)!r}: {exc.strerror}") from None
     meta = _problem_meta(plant, quick)
-    t0 = time.perf_counter()
     with Store(out / STORE_NAME) as store:
         old = store.find_run(_META)
         if old is None:
@@ -89,6 +77,28 @@ def run_benchmark(
                     f"the benchmark in {str(out)!r} was made for --plant {old.config['plant']}"
                     f"{' --quick' if old.config['quick'] else ''}, not this one",
                 )
+    return out
+
+
+def run_benchmark(
+    tasks: Sequence[Task],
+    plant: str,
+    out: str | Path,
+    *,
+    quick: bool = False,
+    executor: str | Executor = "process",
+    workers: int | None = None,
+    address: str | None = None,
+    resume: bool = False,
+    on_done: Callable[[Task, dict[str, Any], int, int], None] | None = None,
+) -> tuple[list[dict[str, Any]], dict[str, float]]:
+    """Run the ``tasks`` not yet in the store of ``out``; returns this call's results and times.
+
+    ``on_done(task, metrics, done, total)`` is called in this process as each task finishes.
+    """
+    out = check_out(out, plant, quick=quick, resume=resume)
+    t0 = time.perf_counter()
+    with Store(out / STORE_NAME) as store:
         done = {r.name for r in store.runs()}
         todo = [t for t in _unique(tasks) if t.name not in done]
         results: list[dict[str, Any]] = []

@@ -88,7 +88,7 @@ def benchmark(
 
     from ..benchmark.problems import PLANTS, load_problem
     from ..benchmark.report import write_report
-    from ..benchmark.runner import STORE_NAME, load_results, run_benchmark
+    from ..benchmark.runner import STORE_NAME, check_out, load_results, run_benchmark
     from ..benchmark.tasks import Task
     from ..errors import InvalidInputError
     from ..nested.strategies import STRATEGY_NAMES
@@ -136,6 +136,8 @@ def benchmark(
             for b in ((doe_batch_size,) if s == "doe-es" else (sizes or DEFAULT_BATCH_SIZES[s]))
             for seed in seed_list
         ]
+        check_out(out, plant, quick=quick, resume=resume)
+        resume = True  # the store now exists and holds this benchmark
         command = "codesign-bo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         with Progress(
             TextColumn("[bold]benchmark"),

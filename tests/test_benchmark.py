@@ -1,0 +1,136 @@
+"""The strategies benchmark: executors agree, the CLI end to end, resume, recommend."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from codesign_bo.benchmark.recommend import cost_to_target, expected_cost, recommend
+from codesign_bo.benchmark.report import cells_of, claims, paired
+from codesign_bo.benchmark.runner import load_results, run_benchmark
+from codesign_bo.benchmark.tasks import Task
+from codesign_bo.execution import make_executor
+
+CLI = [sys.executable, "-c", "from codesign_bo.cli import main; main()"]
+TASKS = [Task("local-penalization", 2, 0), Task("doe-es", 9, 1)]
+
+
+def _essence(rows):
+    drop = {"wall_time_s", "worker_pid"}
+    return [{k: v for k, v in r.items() if k not in drop} for r in rows]
+
+
+@pytest.mark.skipif(importlib.util.find_spec("distributed") is None, reason="no dask.distributed")
+def test_dask_local_cluster_and_process_pool_give_identical_results(tmp_path):
+    with make_executor("process", 2) as pool:
+        run_benchmark(TASKS, "spring-mass", tmp_path / "pool", quick=True, executor=pool)
+    with make_executor("dask", 2) as dask:
+        run_benchmark(TASKS, "spring-mass", tmp_path / "dask", quick=True, executor=dask)
+    _, a = load_results(tmp_path / "pool")
+    _, b = load_results(tmp_path / "dask")
+    assert len(a) == 2 and _essence(a) == _essence(b)
+    assert all("error" not in r for r in a)
+
+
+def _cli(*args, timeout=600):
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def test_cli_end_to_end_quick_on_spring_mass_and_resume(tmp_path):
+    out = tmp_path / "bench"
+    args = ["benchmark", "--plant", "spring-mass", "--quick", "--strategies",
+            "local-penalization,doe-es", "--batch-sizes", "2", "--seeds", "0", "--workers", "2",
+            "--out", str(out)]  # fmt: skip
+    proc = _cli(*args)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "benchmark: 2 tasks run (2 stored, 0 failed)" in proc.stderr
+    res = json.loads((out / "results.json").read_text())
+    assert {(r["strategy"], r["batch_size"]) for r in res["summary"]} == {
+        ("local-penalization", 2),
+        ("doe-es", 9),
+    }
+    for r in res["runs"]:
+        for key in ("iterations", "experiments", "failures", "inner_windows", "lab_hours",
+                    "regret", "priced_cost_usd", "wall_time_s", "trace"):  # fmt: skip
+            assert r[key] is not None, key
+        assert r["regret"] >= -1e-9  # never below the known optimum
+    assert res["wall_time_s"]["total_s"] > 0 and res["wall_time_s"]["task_median_s"] > 0
+    for name in ("regret_vs_experiments.png", "regret_vs_dollars.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+    assert "claims" in (out / "report.html").read_text()
+    # the same command again: refused without --resume, nothing run with it
+    again = _cli(*args)
+    assert again.returncode == 2 and again.stderr.startswith("error: --out:")
+    resumed = _cli(*args, "--resume")
+    assert resumed.returncode == 0 and "benchmark: 0 tasks run (2 stored" in resumed.stderr
+    assert json.loads((out / "results.json").read_text())["runs"] == res["runs"]
+    rec = _cli("recommend", "--results", str(out), "--target-regret", "1e9")
+    assert rec.returncode == 0, rec.stderr
+    assert "recommendation:" in rec.stdout
+    assert json.loads((out / "recommendation.json").read_text())["best"] is not None
+
+
+@pytest.mark.parametrize(
+    ("args", "field"),
+    [
+        (["--strategies", "annealing"], "--strategies"),
+        (["--seeds", "5-2"], "--seeds"),
+        (["--plant", "moon"], "--plant"),
+        (["--batch-sizes", "0"], "--batch-sizes"),
+        (["--address", "x:1"], "--address"),
+    ],
+)
+def test_cli_bad_input_is_one_line(tmp_path, args, field):
+    proc = _cli("benchmark", "--out", str(tmp_path / "x"), *args, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith(f"error: {field}:") and proc.stderr.count("\n") == 1
+
+
+def _run(strategy, b, seed, costs, total, regrets):
+    trace = [
+        {"usd": c, "regret": r, "experiments": i + 1}
+        for i, (c, r) in enumerate(zip(costs, regrets, strict=True))
+    ]
+    return {"strategy": strategy, "batch_size": b, "seed": seed, "priced_cost_usd": total,
+            "trace": trace, "iterations": len(trace), "converged": True}  # fmt: skip
+
+
+def test_recommend_on_synthetic_distributions_with_a_known_answer():
+    # A: every campaign reaches regret 0.1 at $10k.  B: half reach it at $5k, the other half
+    # miss and cost $20k: E = 5k + 20k (1 - 1/2) / (1/2) = $25k.  C never reaches it.
+    rows = [_run("A", 1, s, [4e3, 10e3], 10e3, [1.0, 0.05]) for s in range(20)]
+    rows += [
+        _run("B", 4, s, [5e3], 5e3, [0.01]) if s % 2 else _run("B", 4, s, [20e3], 20e3, [0.5])
+        for s in range(20)
+    ]
+    rows += [_run("C", 8, s, [1e3], 1e3, [2.0]) for s in range(20)]
+    assert expected_cost([r for r in rows if r["strategy"] == "B"], 0.1) == pytest.approx(25e3)
+    assert math.isinf(expected_cost([r for r in rows if r["strategy"] == "C"], 0.1))
+    out = recommend(rows, 0.1, n_boot=500)
+    assert out["best"] == {"strategy": "A", "batch_size": 1, "expected_cost_usd": 10e3}
+    by = {c["strategy"]: c for c in out["cells"]}
+    assert by["A"]["ci95_usd"] == [10e3, 10e3] and by["A"]["p_best"] > 0.95
+    assert by["B"]["ci95_usd"][0] < 25e3 < by["B"]["ci95_usd"][1]
+    assert by["C"]["p_finite"] == 0.0
+    # a looser target flips the answer: B's every campaign ends below regret 0.6 at <= $20k
+    # (E = (5k + 20k)/2 = $12.5k) while A needs $10k ... and C reaches 2.0 at $1k
+    assert recommend(rows, 2.0, n_boot=100)["best"]["strategy"] == "C"
+    assert cost_to_target(rows[0], 0.01) == (False, 10e3)
+
+
+def test_paired_comparisons_and_claim_verdicts():
+    a = [{"seed": s, "iterations": 4, "priced_cost_usd": 1.0, "converged": True} for s in range(12)]
+    b = [{"seed": s, "iterations": 6, "priced_cost_usd": 1.0, "converged": True} for s in range(12)]
+    p = paired(a, b, "iterations")
+    assert (p["lower"], p["equal"], p["higher"]) == (12, 0, 0) and p["p_sign_test"] < 1e-3
+    rows = [{**r, "strategy": "local-penalization", "batch_size": 4} for r in a]
+    rows += [{**r, "strategy": "local-penalization", "batch_size": 1} for r in b]
+    verdicts = {(c["claim"], c["comparison"]): c["verdict"] for c in claims(cells_of(rows))}
+    assert verdicts[(2, "local-penalization N=4 against N=1")] == "supported"
+    assert verdicts[(4, "local-penalization N=4 against N=1")].startswith("not supported")
+    assert verdicts[(1, "local-penalization N=1")] == "supported"
