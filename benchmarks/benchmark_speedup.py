@@ -1,0 +1,61 @@
+"""Speed-up of ``codesign-bo benchmark`` with 2 workers over 1 on the same tasks.
+
+Runs the same benchmark (default: BAT, --quick, local-penalization at batch sizes 1 and 3 and
+doe-es, seeds 0-3: 12 independent tasks) as fresh ``codesign-bo benchmark`` processes,
+alternating 1 and 2 workers, ``--repeat`` times each, into scratch folders; prints the wall
+times, the best of each, their ratio, and checks that both gave identical results.
+
+    python benchmarks/benchmark_speedup.py [--repeat 2] [--plant bat] [--seeds 0-3]
+
+Needs a quiet machine: on a 2-core machine any other load goes straight into the ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+CLI = [sys.executable, "-c", "from codesign_bo.cli import main; main()"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--plant", default="bat")
+    ap.add_argument("--seeds", default="0-3")
+    ap.add_argument("--strategies", default="local-penalization,doe-es")
+    ap.add_argument("--batch-sizes", default="1,3")
+    args = ap.parse_args()
+    times: dict[int, list[float]] = {1: [], 2: []}
+    runs: dict[int, list] = {}
+    with tempfile.TemporaryDirectory(prefix="strategies-speedup-") as tmp:
+        for rep in range(args.repeat):
+            for w in (1, 2):
+                out = Path(tmp) / f"w{w}-{rep}"
+                cmd = [*CLI, "benchmark", "--plant", args.plant, "--quick", "--strategies",
+                       args.strategies, "--batch-sizes", args.batch_sizes, "--seeds", args.seeds,
+                       "--workers", str(w), "--out", str(out)]  # fmt: skip
+                t = time.perf_counter()
+                proc = subprocess.run(cmd, capture_output=True, text=True)
+                dt = time.perf_counter() - t
+                if proc.returncode != 0:
+                    sys.exit(proc.stderr[-2000:])
+                times[w].append(dt)
+                res = json.loads((out / "results.json").read_text())["runs"]
+                runs[w] = [
+                    {k: v for k, v in r.items() if k not in ("wall_time_s", "worker_pid")}
+                    for r in res
+                ]
+                print(f"workers {w}, repeat {rep}: {dt:.1f} s ({len(res)} tasks)", flush=True)
+    b1, b2 = min(times[1]), min(times[2])
+    print(f"best of {args.repeat}: 1 worker {b1:.1f} s, 2 workers {b2:.1f} s: {b1 / b2:.2f}x")
+    print("identical results:", runs[1] == runs[2])
+
+
+if __name__ == "__main__":
+    main()

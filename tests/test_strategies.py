@@ -1,0 +1,42 @@
+"""Every strategy end to end on the spring-mass example plant, against its known optimum.
+
+The tolerance: the best cost found within 2 % of the known optimum's (the sequential design,
+best passive plant then tuned, is 6.2 % above it; the design-space centre 30 %).  One seed, the
+example's own budgets (8 outer iterations at most), two designs per BO batch.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from codesign_bo.benchmark.problems import load_problem
+from codesign_bo.benchmark.tasks import run_task
+from codesign_bo.nested.strategies import STRATEGY_NAMES, get_strategy
+
+TOLERANCE = 0.02
+
+
+def _batch(name: str) -> int:
+    return 9 if name == "doe-es" else 2
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return load_problem("spring-mass")
+
+
+@pytest.mark.parametrize("name", STRATEGY_NAMES)
+def test_strategy_finds_the_spring_mass_optimum(name, problem):
+    m = run_task({"strategy": name, "batch_size": _batch(name), "seed": 0}, "spring-mass", False)
+    assert "error" not in m, m.get("traceback")
+    assert m["regret"] >= -1e-9
+    assert m["regret"] / problem.optimum_cost < TOLERANCE, (m["best_design"], m["best_control"])
+    s = get_strategy(name)
+    if s.joint:  # one window per evaluation, the control chosen outside
+        assert m["inner_windows"] == m["experiments"]
+        assert set(m["best_design"]) == {"k", "c", "g"}
+    else:
+        assert set(m["best_design"]) == {"k", "c"}
+        assert m["inner_windows"] > m["experiments"]
+    if name == "doe-es":
+        assert m["experiments"] == 9 * m["iterations"]
