@@ -579,6 +579,41 @@ class GOptimalDesign:
         for m, r in zip(self._match(designs), reasons, strict=True):
             self._evals[m].status, self._evals[m].reason = "failed", str(r)
 
+    # ---------------------------------------------------------------- by id (the journal)
+    def assign_ids(self, ids: Sequence[int]) -> None:
+        """Give the evaluations of the last batch the ids a store gave them."""
+        last = [e for e in self._evals if e.iteration == self.iteration - 1]
+        if len(ids) != len(last):
+            raise InvalidInputError("ids", f"got {len(ids)} ids for a batch of {len(last)}")
+        taken = {e.id for e in self._evals if e.iteration != self.iteration - 1}
+        if len(set(ids)) != len(ids) or taken & set(ids):
+            raise InvalidInputError("ids", f"ids {list(ids)} are not distinct from the others")
+        for e, i in zip(last, ids, strict=True):
+            e.id = int(i)
+
+    def _by_id(self, ids: Sequence[int]) -> list[int]:
+        where = {e.id: i for i, e in enumerate(self._evals)}
+        out: list[int] = []
+        for j, id_ in enumerate(ids):
+            i = where.get(id_)
+            if i is None or self._evals[i].status != "pending" or i in out:
+                raise InvalidInputError(f"ids[{j}]", f"evaluation {id_!r} is not pending")
+            out.append(i)
+        return out
+
+    def tell_ids(self, ids: Sequence[int], costs: Sequence[float]) -> None:
+        """:meth:`tell` for evaluations named by id."""
+        vals = [float(c) for c in costs]
+        if len(vals) != len(ids) or not all(math.isfinite(c) for c in vals):
+            raise InvalidInputError("costs", "one finite cost per id is needed")
+        for i, c in zip(self._by_id(ids), vals, strict=True):
+            self._evals[i].status, self._evals[i].cost = "complete", c
+
+    def tell_failed_ids(self, ids: Sequence[int], reasons: Sequence[str]) -> None:
+        """:meth:`tell_failed` for evaluations named by id."""
+        for i, r in zip(self._by_id(ids), reasons, strict=True):
+            self._evals[i].status, self._evals[i].reason = "failed", str(r)
+
     # ---------------------------------------------------------------- persistence
     def settings(self) -> dict[str, Any]:
         return {
@@ -617,7 +652,7 @@ class GOptimalDesign:
     def _load(self, history, batches) -> GOptimalDesign:
         self._evals = [
             _Eval(
-                i,
+                int(h.get("id", i)),
                 int(h["iteration"]),
                 int(h.get("index", 0)),
                 self.space.validate(h["design"]),

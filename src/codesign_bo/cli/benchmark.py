@@ -10,7 +10,7 @@ from pathlib import Path
 import typer
 
 from . import app
-from ._common import user_errors
+from ._common import interruptible, resume_command, user_errors
 
 #: batch sizes of each strategy when --batch-sizes is not given
 DEFAULT_BATCH_SIZES = {
@@ -91,6 +91,7 @@ def benchmark(
     from ..benchmark.runner import STORE_NAME, check_out, load_results, run_benchmark
     from ..benchmark.tasks import Task
     from ..errors import InvalidInputError
+    from ..locking import OutputLock
     from ..nested.strategies import STRATEGY_NAMES
 
     console = Console(stderr=True)
@@ -136,18 +137,36 @@ def benchmark(
             for b in ((doe_batch_size,) if s == "doe-es" else (sizes or DEFAULT_BATCH_SIZES[s]))
             for seed in seed_list
         ]
-        check_out(out, plant, quick=quick, resume=resume)
-        resume = True  # the store now exists and holds this benchmark
         command = "codesign-bo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-        with Progress(
-            TextColumn("[bold]benchmark"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[last]}"),
-            TimeElapsedColumn(),
-            console=console,
-        ) as bars:
+        check_out(out, plant, quick=quick, resume=resume)
+        try:
+            lock = OutputLock.folder(out, command=command).acquire()
+        except InvalidInputError as exc:
+            raise InvalidInputError("--out", exc.problem) from None
+    store = out / STORE_NAME
+
+    def saved() -> str:
+        try:
+            n = len(load_results(out)[1])
+        except InvalidInputError:
+            n = 0
+        return f"{n} finished tasks are in {store}; resume with: {resume_command()}"
+
+    try:
+        with (
+            interruptible(saved) as stop,
+            user_errors(),
+            Progress(
+                TextColumn("[bold]benchmark"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TextColumn("{task.fields[last]}"),
+                TimeElapsedColumn(),
+                console=console,
+            ) as bars,
+        ):
             bar = bars.add_task("tasks", total=None, last="")
+            stop.on_interrupt(bars.stop)
 
             def on_done(task, m, done, total):  # noqa: ANN001
                 regret = m.get("regret")
@@ -160,34 +179,30 @@ def benchmark(
                 )
                 bars.update(bar, total=total, completed=done, last=last)
 
-            try:
-                results, times = run_benchmark(
-                    tasks,
-                    plant,
-                    out,
-                    quick=quick,
-                    executor=executor,
-                    workers=workers,
-                    address=address,
-                    resume=resume,
-                    on_done=on_done,
-                )
-            except KeyboardInterrupt:
-                console.print(
-                    f"interrupted: the finished tasks are in {out / STORE_NAME}; "
-                    "rerun the same command with --resume to continue"
-                )
-                raise typer.Exit(code=130) from None
-        meta, rows = load_results(out)
-        task_times = [r["wall_time_s"] for r in rows]
-        times.update(
-            {
-                "task_median_s": statistics.median(task_times) if task_times else None,
-                "task_max_s": max(task_times) if task_times else None,
-                "task_sum_s": sum(task_times),
-            }
-        )
-        write_report(rows, meta, out, {"command": command, "wall_time_s": times})
+            results, times = run_benchmark(
+                tasks,
+                plant,
+                out,
+                quick=quick,
+                executor=executor,
+                workers=workers,
+                address=address,
+                resume=True,  # check_out has made (or checked) the store
+                on_done=on_done,
+            )
+        with user_errors():
+            meta, rows = load_results(out)
+            task_times = [r["wall_time_s"] for r in rows]
+            times.update(
+                {
+                    "task_median_s": statistics.median(task_times) if task_times else None,
+                    "task_max_s": max(task_times) if task_times else None,
+                    "task_sum_s": sum(task_times),
+                }
+            )
+            write_report(rows, meta, out, {"command": command, "wall_time_s": times})
+    finally:
+        lock.release()
     errors = [r for r in results if "error" in r]
     console.print(
         f"benchmark: {len(results)} tasks run ({len(rows)} stored, {len(errors)} failed) in "

@@ -47,7 +47,6 @@ from typing import Any
 from ..errors import InvalidInputError
 from ..space import Space
 from .extremum import ExtremumSeekingSettings, ExtremumSeekingTuner, FixedControlTuner
-from .inner import OnlineTuner
 from .windows import WindowSchedule
 
 __all__ = ["STRATEGY_NAMES", "Strategy", "get_strategy"]
@@ -118,14 +117,6 @@ class Strategy:
                 ) from None
             raise
 
-    def from_history(
-        self, space: Space, history: Any, batches: Any, settings: Mapping[str, Any]
-    ) -> Any:
-        """The outer optimizer rebuilt from a stored run (resume)."""
-        return self.optimizer_class.from_history(
-            space, history, batches=batches, **self.optimizer_settings(settings)
-        )
-
     # ------------------------------------------------------------ inner
     def tuner(
         self,
@@ -134,7 +125,9 @@ class Strategy:
         control: Mapping[str, float] | None,
         **settings: Any,
     ) -> Any:
-        """The inner tuner of one evaluation (``settings``: the OnlineTuner's keywords)."""
+        """The inner tuner of one evaluation, for the strategies whose inner loop is not the
+        paper's online BO (that one is :func:`~codesign_bo.nested.codesign.inner_tuner`);
+        ``settings``: ``max_restarts``."""
         if self.inner == "fixed":
             if control is None:
                 raise InvalidInputError("strategy", f"{self.name!r} needs a control setting")
@@ -146,7 +139,9 @@ class Strategy:
                 self.extremum_seeking,
                 max_restarts=settings.get("max_restarts", 0),
             )
-        return OnlineTuner(control_space, schedule, **settings)
+        raise InvalidInputError(
+            "strategy", f"{self.name!r} tunes online by BO: use codesign.inner_tuner"
+        )
 
 
 _STRATEGIES = {
