@@ -94,8 +94,10 @@ class Journal:
         space: Space,
         settings: Mapping[str, Any],
         failure_cost: float | None = None,
+        optimizer_class: type = BatchBayesianOptimizer,
     ) -> None:
         self.store = store
+        self.optimizer_class = optimizer_class
         self.run_id = int(run_id)
         self.space = space
         self.settings = dict(settings)
@@ -110,14 +112,17 @@ class Journal:
         space: Space,
         settings: Mapping[str, Any],
         failure_cost: float | None = None,
+        optimizer_class: type = BatchBayesianOptimizer,
     ) -> Journal:
         """The journal of a stored run, its optimizer rebuilt from the rows (``settings`` are
-        :class:`~codesign_bo.bo.optimizer.BatchBayesianOptimizer` keyword arguments)."""
-        return cls(store, run_id, space, settings, failure_cost)
+        keyword arguments of ``optimizer_class``, by default
+        :class:`~codesign_bo.bo.optimizer.BatchBayesianOptimizer`; any outer optimizer with its
+        interface works, such as :class:`~codesign_bo.bo.doe.GOptimalDesign`)."""
+        return cls(store, run_id, space, settings, failure_cost, optimizer_class)
 
     def _rebuild(self) -> BatchBayesianOptimizer:
         history, batches = optimizer_rows(self.store, self.run_id, self.failure_cost)
-        return BatchBayesianOptimizer.from_history(
+        return self.optimizer_class.from_history(
             self.space, history, batches=batches, **self.settings
         )
 

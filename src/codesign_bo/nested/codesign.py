@@ -40,6 +40,7 @@ from ..store import Store
 from ..store.records import EvaluationRecord, Window
 from .inner import OnlineTuner
 from .protocols import Plant
+from .strategies import Strategy, get_strategy
 from .windows import WindowSchedule
 
 __all__ = ["CoDesignResult", "NestedCoDesign", "evaluate_design", "inner_tuner"]
@@ -205,6 +206,9 @@ class NestedCoDesign:
         Fresh sessions the inner loop may start for the same design after a crash (a lab
         operator relaunching the model); 0 (default) ends the inner loop at the first crash.
         Either way the best setting that ran is the design's result.
+    strategy:
+        Which outer optimizer, inner tuner and space split
+        (:mod:`~codesign_bo.nested.strategies`); default the paper's ``"local-penalization"``.
     select_on_executor:
         Choose each batch on the executor too (True, default): a worker rebuilds the outer
         optimizer from its state and fits the GPs there (identical batches, see
@@ -235,7 +239,9 @@ class NestedCoDesign:
         max_restarts: int = 0,
         keep_series_every: int = 0,
         select_on_executor: bool = True,
+        strategy: str | Strategy = "local-penalization",
     ) -> None:
+        self.strategy = get_strategy(strategy)
         self.plant = plant
         self.plant_space = (
             plant_space if plant_space is not None else getattr(plant, "plant_space", None)
@@ -283,9 +289,11 @@ class NestedCoDesign:
         self.max_restarts = max_restarts
         self.select_on_executor = bool(select_on_executor)
         self.keep_series_every = keep_series_every
+        self.outer_space = self.strategy.outer_space(self.plant_space, self.control_space)
         # validates batch_size, seed, n_initial now rather than mid-run
         self._new_optimizer()
-        self._tuner(0, 0)
+        if self.strategy.inner != "fixed":
+            self._tuner(0, 0)
 
     # ---------------------------------------------------------------- pieces
     def _optimizer_settings(self) -> dict[str, Any]:
@@ -298,9 +306,18 @@ class NestedCoDesign:
         }
 
     def _new_optimizer(self) -> BatchBayesianOptimizer:
-        return BatchBayesianOptimizer(self.plant_space, **self._optimizer_settings())
+        return self.strategy.make_optimizer(self.outer_space, self._optimizer_settings())
 
-    def _tuner(self, iteration: int, index: int) -> OnlineTuner:
+    def _task(self, e: EvaluationRecord) -> tuple[dict[str, float], Any]:
+        """The plant design and inner tuner of one evaluation (the strategy's split)."""
+        plant_design, control = self.strategy.split(e.design, self.plant_space, self.control_space)
+        return plant_design, self._tuner(e.iteration, e.index, control)
+
+    def _tuner(self, iteration: int, index: int, control: Any = None) -> OnlineTuner:
+        if self.strategy.inner != "bo":  # extremum seeking, or one window at a fixed setting
+            return self.strategy.tuner(
+                self.control_space, self.schedule, control, max_restarts=self.max_restarts
+            )
         return inner_tuner(
             self.control_space,
             self.schedule,
@@ -330,6 +347,12 @@ class NestedCoDesign:
             "failure_cost": self.failure_cost,
             "failures": self.failures,
             "max_restarts": self.max_restarts,
+            # only a non-default strategy is recorded, so runs stored before strategies resume
+            **(
+                {}
+                if self.strategy.name == "local-penalization"
+                else {"strategy": self.strategy.config()}
+            ),
         }
 
     def check_store(self, store: Store, resume: bool) -> Any:
@@ -399,9 +422,10 @@ class NestedCoDesign:
             journal = Journal.open(
                 store,
                 run_id,
-                self.plant_space,
-                self._optimizer_settings(),
+                self.outer_space,
+                self.strategy.optimizer_settings(self._optimizer_settings()),
                 failure_cost=self.failure_cost,
+                optimizer_class=self.strategy.optimizer_class,
             )
             while True:
                 todo = journal.pending()
@@ -444,11 +468,7 @@ class NestedCoDesign:
         futures: dict[Future, EvaluationRecord] = {}
         for e in todo:
             journal.start(e.id)
-            futures[
-                executor.submit(
-                    evaluate_design, self.plant, e.design, self._tuner(e.iteration, e.index)
-                )
-            ] = e
+            futures[executor.submit(evaluate_design, self.plant, *self._task(e))] = e
         remaining = set(futures)
         while remaining:
             done, remaining = wait(remaining, return_when=FIRST_COMPLETED)
