@@ -34,11 +34,13 @@ from ..bo.stopping import ConvergenceRule
 from ..errors import InvalidInputError
 from ..execution import make_executor
 from ..journal import Journal
+from ..locking import OutputLock
 from ..space import Space
 from ..store import Store
 from ..store.records import EvaluationRecord, Window
 from .inner import OnlineTuner
 from .protocols import Plant
+from .strategies import Strategy, get_strategy
 from .windows import WindowSchedule
 
 __all__ = ["CoDesignResult", "NestedCoDesign", "evaluate_design", "inner_tuner"]
@@ -204,6 +206,9 @@ class NestedCoDesign:
         Fresh sessions the inner loop may start for the same design after a crash (a lab
         operator relaunching the model); 0 (default) ends the inner loop at the first crash.
         Either way the best setting that ran is the design's result.
+    strategy:
+        Which outer optimizer, inner tuner and space split
+        (:mod:`~codesign_bo.nested.strategies`); default the paper's ``"local-penalization"``.
     select_on_executor:
         Choose each batch on the executor too (True, default): a worker rebuilds the outer
         optimizer from its state and fits the GPs there (identical batches, see
@@ -234,7 +239,9 @@ class NestedCoDesign:
         max_restarts: int = 0,
         keep_series_every: int = 0,
         select_on_executor: bool = True,
+        strategy: str | Strategy = "local-penalization",
     ) -> None:
+        self.strategy = get_strategy(strategy)
         self.plant = plant
         self.plant_space = (
             plant_space if plant_space is not None else getattr(plant, "plant_space", None)
@@ -282,9 +289,11 @@ class NestedCoDesign:
         self.max_restarts = max_restarts
         self.select_on_executor = bool(select_on_executor)
         self.keep_series_every = keep_series_every
+        self.outer_space = self.strategy.outer_space(self.plant_space, self.control_space)
         # validates batch_size, seed, n_initial now rather than mid-run
         self._new_optimizer()
-        self._tuner(0, 0)
+        if self.strategy.inner != "fixed":
+            self._tuner(0, 0)
 
     # ---------------------------------------------------------------- pieces
     def _optimizer_settings(self) -> dict[str, Any]:
@@ -297,9 +306,18 @@ class NestedCoDesign:
         }
 
     def _new_optimizer(self) -> BatchBayesianOptimizer:
-        return BatchBayesianOptimizer(self.plant_space, **self._optimizer_settings())
+        return self.strategy.make_optimizer(self.outer_space, self._optimizer_settings())
 
-    def _tuner(self, iteration: int, index: int) -> OnlineTuner:
+    def _task(self, e: EvaluationRecord) -> tuple[dict[str, float], Any]:
+        """The plant design and inner tuner of one evaluation (the strategy's split)."""
+        plant_design, control = self.strategy.split(e.design, self.plant_space, self.control_space)
+        return plant_design, self._tuner(e.iteration, e.index, control)
+
+    def _tuner(self, iteration: int, index: int, control: Any = None) -> OnlineTuner:
+        if self.strategy.inner != "bo":  # extremum seeking, or one window at a fixed setting
+            return self.strategy.tuner(
+                self.control_space, self.schedule, control, max_restarts=self.max_restarts
+            )
         return inner_tuner(
             self.control_space,
             self.schedule,
@@ -329,7 +347,32 @@ class NestedCoDesign:
             "failure_cost": self.failure_cost,
             "failures": self.failures,
             "max_restarts": self.max_restarts,
+            # only a non-default strategy is recorded, so runs stored before strategies resume
+            **(
+                {}
+                if self.strategy.name == "local-penalization"
+                else {"strategy": self.strategy.config()}
+            ),
         }
+
+    def check_store(self, store: Store, resume: bool) -> Any:
+        """The stored run this co-design would continue (None: a new one), checked without
+        writing: it must not exist unless ``resume``, and a resumed run must have this
+        :meth:`config`.  Callers that start several runs check them all first with it."""
+        run = store.find_run(self.run_name)
+        if run is not None and not resume:
+            raise InvalidInputError(
+                "run_name",
+                f"the store already has a run {self.run_name!r}; "
+                "pass resume=True (--resume) to continue it or choose another name",
+            )
+        if run is not None and run.config != self.config():
+            diff = sorted(k for k in self.config() if run.config.get(k) != self.config()[k])
+            raise InvalidInputError(
+                "resume",
+                f"run {self.run_name!r} was made with other settings ({', '.join(diff)})",
+            )
+        return run
 
     def _open_store(self) -> tuple[Store, bool]:
         s = self._store_arg
@@ -347,37 +390,42 @@ class NestedCoDesign:
         t_start = time.perf_counter()
         times = {"select_s": 0.0, "evaluate_s": 0.0}
         store, own_store = self._open_store()
+        # one writer per store run: a second run of this name on this file is refused at once
+        run_lock = None
+        if store.path != ":memory:":
+            try:
+                run_lock = OutputLock.store_run(store.path, self.run_name).acquire()
+            except BaseException:
+                if own_store:
+                    store.close()
+                raise
         own_executor = not isinstance(self.executor, Executor)
-        executor = (
-            make_executor(self.executor, self.workers, self.address)  # type: ignore[arg-type]
-            if own_executor
-            else self.executor
-        )
         try:
-            run = store.find_run(self.run_name)
-            if run is not None and not resume:
-                raise InvalidInputError(
-                    "run_name",
-                    f"the store already has a run {self.run_name!r}; "
-                    "pass resume=True (--resume) to continue it or choose another name",
-                )
+            executor = (
+                make_executor(self.executor, self.workers, self.address)  # type: ignore[arg-type]
+                if own_executor
+                else self.executor
+            )
+        except BaseException:
+            if run_lock is not None:
+                run_lock.release()
+            if own_store:
+                store.close()
+            raise
+        try:
+            run = self.check_store(store, resume)
             if run is None:
                 run_id = store.create_run(self.run_name, self.config())
             else:
                 run_id = run.id
-                if run.config != self.config():
-                    diff = sorted(k for k in self.config() if run.config.get(k) != self.config()[k])
-                    raise InvalidInputError(
-                        "resume",
-                        f"run {self.run_name!r} was made with other settings ({', '.join(diff)})",
-                    )
                 store.requeue_running(run_id)
             journal = Journal.open(
                 store,
                 run_id,
-                self.plant_space,
-                self._optimizer_settings(),
+                self.outer_space,
+                self.strategy.optimizer_settings(self._optimizer_settings()),
                 failure_cost=self.failure_cost,
+                optimizer_class=self.strategy.optimizer_class,
             )
             while True:
                 todo = journal.pending()
@@ -407,6 +455,8 @@ class NestedCoDesign:
                 executor.shutdown(wait=True, cancel_futures=True)
             if own_store:
                 store.close()
+            if run_lock is not None:
+                run_lock.release()
 
     def _evaluate(
         self,
@@ -418,11 +468,7 @@ class NestedCoDesign:
         futures: dict[Future, EvaluationRecord] = {}
         for e in todo:
             journal.start(e.id)
-            futures[
-                executor.submit(
-                    evaluate_design, self.plant, e.design, self._tuner(e.iteration, e.index)
-                )
-            ] = e
+            futures[executor.submit(evaluate_design, self.plant, *self._task(e))] = e
         remaining = set(futures)
         while remaining:
             done, remaining = wait(remaining, return_when=FIRST_COMPLETED)

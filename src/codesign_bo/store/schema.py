@@ -143,6 +143,30 @@ def _version(conn: sqlite3.Connection, tables: set[str], where: str) -> int:
     return version
 
 
+#: The tables every store has had since schema version 1.
+V1_TABLES = frozenset({"meta", "runs", "batches", "evaluations", "windows"})
+
+
+def check_existing(conn: sqlite3.Connection, where: str) -> None:
+    """Read-only check of an existing file, before anything is written to it: an empty
+    database, or a codesign-bo store of a version this code reads with all its version-1
+    tables.  Raises :class:`SchemaVersionError`."""
+    tables = _tables(conn)
+    if not tables:
+        return
+    if "meta" not in tables:
+        raise SchemaVersionError(
+            f"{where} is an SQLite database but not a codesign-bo store (no meta table); "
+            "it was left untouched"
+        )
+    _version(conn, tables, where)
+    missing = sorted(V1_TABLES - tables)
+    if missing:
+        raise SchemaVersionError(
+            f"{where} is a damaged codesign-bo store: table {', '.join(missing)} is missing"
+        )
+
+
 def ensure_schema(conn: sqlite3.Connection, where: str) -> None:
     """Create the schema in an empty database, upgrade an older store, or refuse the file.
 
