@@ -285,3 +285,19 @@ def test_tuner_and_record_at_once_lose_no_update(tmp_path):
         assert st["designs"]["complete"] == 2
         assert c.design(b.id).cost == 3.5 and c.design(a.id).cost == msg["best_cost"]
         assert len(c.store.windows(a.id)) == answered
+
+
+def test_a_second_tuner_for_the_same_flight_is_refused(tmp_path):
+    from codesign_bo.locking import OutputLock
+
+    db = tmp_path / "c.sqlite"
+    with Campaign.init("l", TOY, db=db) as c:
+        a, _ = c.suggest()
+    with OutputLock.store_run(db, f"l.design-{a.id}", command="the first tuner"):
+        r = CliRunner().invoke(
+            app, ["campaign", "tune", "l", "--design", str(a.id), "--db", str(db)], input=""
+        )
+    assert r.exit_code == 2 and r.stdout == ""
+    assert r.stderr.startswith("error: run: ") and "the first tuner" in r.stderr
+    with Store(db) as s:
+        assert s.get_evaluation(a.id).state.value == "pending"

@@ -15,7 +15,7 @@ from pathlib import Path
 import typer
 
 from . import app
-from ._common import user_errors
+from ._common import interruptible, user_errors, write_atomically
 
 campaign_app = typer.Typer(
     name="campaign",
@@ -74,6 +74,12 @@ def suggest(
     db: Path = _DB,
 ) -> None:
     """The designs to build and fly: the pending batch, or a new one (CSV: id, parameters)."""
+    again = f"codesign-bo campaign suggest {name} --db {db}" + (f" --out {out}" if out else "")
+    with interruptible(f"a batch is recorded whole or not at all; ask again with: {again}"):
+        _suggest(name, out, more, db)
+
+
+def _suggest(name: str, out: Path | None, more: int | None, db: Path) -> None:
     with user_errors():
         if out is not None and out.is_dir():
             from ..errors import InvalidInputError
@@ -94,9 +100,7 @@ def suggest(
             sys.stdout.write(text)
             sys.stdout.flush()
         else:
-            tmp = out.with_name(out.name + ".part")
-            tmp.write_text(text)
-            tmp.replace(out)
+            write_atomically(out, lambda tmp: tmp.write_text(text))
         ids = ", ".join(str(a.id) for a in designs)
         typer.echo(
             f"{len(designs)} pending design(s) (ids {ids})" + (f" written to {out}" if out else ""),
@@ -122,24 +126,42 @@ def tune(
     def complain(line: str) -> None:
         typer.echo(line, err=True)
 
-    with user_errors():
+    from ..locking import OutputLock
+
+    flight: list[PipeSession] = []
+
+    def saved() -> str:
+        k = flight[0].k if flight else 0
+        return (
+            f"the {k} answered windows of design {design} are saved; continue the flight "
+            f"with: codesign-bo campaign tune {name} --design {design} --db {db}"
+        )
+
+    with interruptible(saved), user_errors():
         with _load(name, db) as c:
             c.design(design)
-            pipe = PipeSession(sys.stdin.readline, write, complain)
-            # continue numbering after the windows an interrupted tuner committed
-            pipe.k = len(c.store.windows(design)) if not c.design(design).state.final else 0
+            # one tuner per design: a second one for the same flight is refused at once
+            lock = OutputLock.store_run(db, f"{name}.design-{design}").acquire()
             try:
-                done = c.tune(design, pipe)
-            except LabHungUp as exc:
-                typer.echo(
-                    f"error: tune: {exc}; the {pipe.k} committed windows are kept, run "
-                    f"codesign-bo campaign tune {name} --design {design} to continue",
-                    err=True,
-                )
-                raise typer.Exit(code=1) from None
-            except StateError as exc:
-                typer.echo(f"error: tune: {exc}", err=True)
-                raise typer.Exit(code=2) from None
+                pipe = PipeSession(sys.stdin.readline, write, complain)
+                # continue numbering after the windows an interrupted tuner committed
+                if not c.design(design).state.final:
+                    pipe.k = len(c.store.windows(design))
+                flight.append(pipe)
+                try:
+                    done = c.tune(design, pipe)
+                except LabHungUp as exc:
+                    typer.echo(
+                        f"error: tune: {exc}; the {pipe.k} answered windows are kept, run "
+                        f"codesign-bo campaign tune {name} --design {design} to continue",
+                        err=True,
+                    )
+                    raise typer.Exit(code=1) from None
+                except StateError as exc:
+                    typer.echo(f"error: tune: {exc}", err=True)
+                    raise typer.Exit(code=2) from None
+            finally:
+                lock.release()
         write(json.dumps(done))
     extra = 0
     for line in sys.stdin:
@@ -157,7 +179,10 @@ def record(
     db: Path = _DB,
 ) -> None:
     """Record results measured outside the tuner (all rows, or none on any mistake)."""
-    with user_errors():
+    line = (
+        f"a results file is recorded whole or not at all; see: codesign-bo campaign status {name}"
+    )
+    with interruptible(line), user_errors():
         with _load(name, db) as c:
             ids = c.record_csv(results)
             st = c.status()
