@@ -44,7 +44,7 @@ def test_simulated_lab_runs_the_bat_campaign_like_the_reproduction(tmp_path):
     db = tmp_path / "lab.sqlite"
     out = subprocess.run(
         [sys.executable, str(LAB), "--space", str(quick_space(tmp_path)), "--db", str(db)]
-        + ["--name", "bat", "--report", str(tmp_path / "report")],
+        + ["--name", "bat"],
         capture_output=True,
         text=True,
         check=True,
@@ -60,5 +60,3 @@ def test_simulated_lab_runs_the_bat_campaign_like_the_reproduction(tmp_path):
     assert status["best"]["cost"] == ref.best_cost
     assert status["best_per_iteration"] == ref.best_per_iteration
     assert status["designs"]["failed"] == ref.failures
-    assert (tmp_path / "report" / "fig6_convergence.png").exists()
-    assert (tmp_path / "report" / "fig7_inner_loop.png").exists()

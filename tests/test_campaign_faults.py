@@ -239,7 +239,7 @@ def test_sigkill_at_random_points_loses_nothing(tmp_path):
     Campaign.init("f", spec, db=db).close()
     lab = Lab(spec)
     rng = random.Random(20261215)
-    trials, kills = drive(db, lab, {"suggest": 2, "tune": 5, "record": 7}, rng, tmp_path)
+    trials, kills = drive(db, lab, {"suggest": 2, "tune": 3, "record": 10}, rng, tmp_path)
     print(f"{trials} trials, {kills} killed before they exited")
     assert trials >= 50 and kills >= trials // 2
 
