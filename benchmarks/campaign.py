@@ -1,7 +1,7 @@
 """Speed of a lab campaign's two interactive steps (issue 8's targets).
 
 1. ``codesign-bo campaign suggest`` on a campaign with 30 recorded designs (the BAT space
-   file, batch size 3, costs from a closed-form bowl), timed as the user sees it: a fresh CLI
+   file, batch size 4, costs from a closed-form bowl), timed as the user sees it: a fresh CLI
    process, from its start to its exit (target: within 2 s).  Each repeat works on a fresh
    copy of the campaign file, so every one chooses a new penalized batch.
 2. ``codesign-bo campaign tune``: the time from the lab's answer to a window until the next
@@ -39,9 +39,17 @@ def bowl(design: dict[str, float]) -> float:
 
 
 def build(db: Path, n_recorded: int = 30) -> None:
-    from codesign_bo.campaign import Campaign
+    from codesign_bo.campaign import Campaign, CampaignSpec
 
-    with Campaign.init("bench", SPACE, db=db) as c:
+    # batch size 4: 2 initial designs and 7 batches make 30, all recorded; the outer rule is
+    # tightened so that the campaign goes on (the timed suggest chooses a new batch)
+    spec = CampaignSpec.from_file(SPACE).to_mapping()
+    spec |= {
+        "batch_size": 4,
+        "outer": spec["outer"] | {"min_iterations": 40, "max_iterations": 50},
+        "inner": spec["inner"] | {"min_iterations": 40},  # the timed flight flies all 20 windows
+    }
+    with Campaign.init("bench", CampaignSpec.from_mapping(spec), db=db) as c:
         recorded = 0
         while recorded < n_recorded:
             batch = c.suggest()
@@ -51,10 +59,13 @@ def build(db: Path, n_recorded: int = 30) -> None:
             recorded += len(c.record_csv(path))
 
 
-def timed(cmd: list[str], **kw) -> float:
+def timed(cmd: list[str], lines: int | None = None) -> float:
     t = time.perf_counter()
-    subprocess.run(cmd, check=True, capture_output=True, **kw)
-    return time.perf_counter() - t
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    dt = time.perf_counter() - t
+    if lines is not None and len(out.splitlines()) != lines:
+        raise SystemExit(f"expected {lines} lines from {cmd}, got {out!r}")
+    return dt
 
 
 def tune_latencies(db: Path) -> list[float]:
@@ -98,17 +109,21 @@ def main() -> None:
         base = Path(tmp) / "base.sqlite"
         build(base)
         python_start = min(timed([sys.executable, "-c", "pass"]) for _ in range(3))
+        # what any process that fits a GP pays before it starts: the engine's imports
+        imports = [sys.executable, "-c", "import codesign_bo.bo.batch, codesign_bo.bo.acquisition"]
+        import_s = min(timed(imports) for _ in range(3))
         suggest = []
         for i in range(args.repeats):
             db = Path(tmp) / f"run{i}.sqlite"
             shutil.copy(base, db)
             cmd = [sys.executable, "-m", "codesign_bo", "campaign", "suggest", "bench"]
-            suggest.append(timed(cmd + ["--db", str(db)]))
+            suggest.append(timed(cmd + ["--db", str(db)], lines=1 + 4))  # a new batch of 4
         db = Path(tmp) / "tune.sqlite"
         shutil.copy(base, db)
         lat = tune_latencies(db)
     result = {
         "python_start_s": python_start,
+        "engine_imports_s": import_s,
         "suggest_30_recorded_s": {
             "median": statistics.median(suggest),
             "max": max(suggest),
@@ -126,7 +141,7 @@ def main() -> None:
     print(
         f"suggest with 30 recorded designs (CLI start included): median "
         f"{result['suggest_30_recorded_s']['median']:.2f} s, max {max(suggest):.2f} s "
-        f"(python start {python_start:.2f} s); tune: answer -> next setting median "
+        f"(python start {python_start:.2f} s, engine imports {import_s:.2f} s); tune: answer -> next setting median "
         f"{statistics.median(lat) * 1e3:.0f} ms, max {max(lat) * 1e3:.0f} ms over {len(lat)} windows"
     )
 

@@ -301,3 +301,22 @@ def test_a_second_tuner_for_the_same_flight_is_refused(tmp_path):
     assert r.stderr.startswith("error: run: ") and "the first tuner" in r.stderr
     with Store(db) as s:
         assert s.get_evaluation(a.id).state.value == "pending"
+
+
+def test_a_file_that_is_not_a_store_or_is_newer_is_refused(tmp_path):
+    run = CliRunner().invoke
+    text = tmp_path / "notes.sqlite"
+    text.write_text("lab notes, not a database\n")
+    r = run(app, ["campaign", "status", "x", "--db", str(text)])
+    assert r.exit_code == 2 and len(r.stderr.splitlines()) == 1 and "not" in r.stderr
+    assert text.read_text() == "lab notes, not a database\n"
+    db = tmp_path / "new.sqlite"
+    Campaign.init("x", TOY, db=db).close()
+    conn = sqlite3.connect(db)
+    conn.execute(
+        "UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION + 1),)
+    )
+    conn.commit()
+    conn.close()
+    r = run(app, ["campaign", "suggest", "x", "--db", str(db)])
+    assert r.exit_code == 2 and "newer" in r.stderr and r.stdout == ""

@@ -47,6 +47,7 @@ from .. import __version__
 from ..economics import c_total
 from ..errors import InvalidInputError
 from ..journal import Asked, Journal
+from ..locking import OutputLock
 from ..nested.codesign import inner_tuner
 from ..nested.protocols import Session, WindowResult
 from ..store import EvaluationRecord, Store, Window
@@ -216,11 +217,28 @@ class Campaign:
         recorded (complete, or failed if no window flew) and the protocol's ``done`` message
         returned.  ``restart`` starts a fresh session after a crash (``inner.max_restarts``);
         without it the same session object is used again (a lab relaunching the model).
-        A finished design returns its stored result at once.
+        A finished design returns its stored result at once.  Only one tuner may fly a design
+        at a time (a lock file beside the campaign file; a second one raises
+        :class:`~codesign_bo.locking.LockedError` naming the first).
         """
         e = self.design(design_id)
         if e.state.final:
             return self._done(e)
+        # one tuner per flight: a second one for the same design is refused at once
+        lock = None
+        if self.store.path != ":memory:":
+            lock = OutputLock.store_run(self.store.path, f"{self.name}.design-{design_id}")
+            lock.acquire()
+        try:
+            return self._tune(e, session, restart)
+        finally:
+            if lock is not None:
+                lock.release()
+
+    def _tune(
+        self, e: EvaluationRecord, session: Session, restart: Callable[[], Session] | None
+    ) -> dict[str, Any]:
+        design_id = e.id
         self.store.mark_running(design_id)
         committed = self.store.windows(design_id)
 

@@ -126,8 +126,6 @@ def tune(
     def complain(line: str) -> None:
         typer.echo(line, err=True)
 
-    from ..locking import OutputLock
-
     flight: list[PipeSession] = []
 
     def saved() -> str:
@@ -140,28 +138,23 @@ def tune(
     with interruptible(saved), user_errors():
         with _load(name, db) as c:
             c.design(design)
-            # one tuner per design: a second one for the same flight is refused at once
-            lock = OutputLock.store_run(db, f"{name}.design-{design}").acquire()
+            pipe = PipeSession(sys.stdin.readline, write, complain)
+            # continue numbering after the windows an interrupted tuner committed
+            if not c.design(design).state.final:
+                pipe.k = len(c.store.windows(design))
+            flight.append(pipe)
             try:
-                pipe = PipeSession(sys.stdin.readline, write, complain)
-                # continue numbering after the windows an interrupted tuner committed
-                if not c.design(design).state.final:
-                    pipe.k = len(c.store.windows(design))
-                flight.append(pipe)
-                try:
-                    done = c.tune(design, pipe)
-                except LabHungUp as exc:
-                    typer.echo(
-                        f"error: tune: {exc}; the {pipe.k} answered windows are kept, run "
-                        f"codesign-bo campaign tune {name} --design {design} to continue",
-                        err=True,
-                    )
-                    raise typer.Exit(code=1) from None
-                except StateError as exc:
-                    typer.echo(f"error: tune: {exc}", err=True)
-                    raise typer.Exit(code=2) from None
-            finally:
-                lock.release()
+                done = c.tune(design, pipe)
+            except LabHungUp as exc:
+                typer.echo(
+                    f"error: tune: {exc}; the {pipe.k} answered windows are kept, run "
+                    f"codesign-bo campaign tune {name} --design {design} to continue",
+                    err=True,
+                )
+                raise typer.Exit(code=1) from None
+            except StateError as exc:
+                typer.echo(f"error: tune: {exc}", err=True)
+                raise typer.Exit(code=2) from None
         write(json.dumps(done))
     extra = 0
     for line in sys.stdin:
