@@ -420,6 +420,13 @@ class Campaign:
             "designs": designs,
         }
 
+    def report(self, out: str | os.PathLike[str], design_id: int | None = None) -> Path:
+        """Fig. 6, Fig. 7 (of ``design_id``, default the best design) and ``report.html`` in
+        directory ``out`` (see :func:`codesign_bo.campaign.report.write_report`)."""
+        from .report import write_report
+
+        return write_report(self, out, design_id)
+
     def history_rows(self) -> list[dict[str, Any]]:
         """The evaluation rows in the form of ``CoDesignResult.history`` (for the figures)."""
         return [

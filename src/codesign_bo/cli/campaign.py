@@ -143,6 +143,12 @@ def tune(
             if not c.design(design).state.final:
                 pipe.k = len(c.store.windows(design))
             flight.append(pipe)
+            if not c.design(design).state.final:
+                # load the GP modules before the first window rather than at the first fitted
+                # one, so that no window's answer waits for them while the rig hovers
+                import codesign_bo.bo.acquisition  # noqa: F401
+                import codesign_bo.bo.batch  # noqa: F401
+                import codesign_bo.bo.surrogate  # noqa: F401
             try:
                 done = c.tune(design, pipe)
             except LabHungUp as exc:
@@ -240,11 +246,9 @@ def report(
     db: Path = _DB,
 ) -> None:
     """Fig. 6 (convergence), Fig. 7 (one design's inner loop) and an HTML page."""
-    from ..campaign.report import write_report
-
     with user_errors():
         with _load(name, db) as c:
-            page = write_report(c, out, design)
+            page = c.report(out, design)
     typer.echo(f"report: {page}")
 
 
