@@ -6,7 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from codesign_bo import ConvergenceRule, InvalidInputError, Space
@@ -95,6 +95,7 @@ def test_response_surface_adjusted_r2_of_noise_is_low_and_formula():
 
 @settings(max_examples=40, deadline=None)
 @given(st.floats(-1, 1), st.floats(-1, 1), st.floats(0.1, 5), st.floats(0.1, 5))
+@example(0.0, 0.09993763444554493, 1.0, 0.25)  # polished by a numerical gradient: 3e-5 off
 def test_surface_minimizer_of_a_convex_quadratic(a, b, ca, cb):
     # ca (p1 - a)^2 + cb (p2 - b)^2 -> coefficients of [1, p1, p2, p1^2, p2^2, p1 p2]
     coef = np.array([ca * a * a + cb * b * b, -2 * ca * a, -2 * cb * b, ca, cb, 0.0])

@@ -262,24 +262,47 @@ def fit_response_surface(P: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, floa
     return coef, r2, r2_adj
 
 
+def _gradient_and_hessian(coef: np.ndarray, d: int) -> tuple[np.ndarray, np.ndarray]:
+    """``b`` and ``H`` of the quadratic ``c0 + b.x + x.H.x / 2`` with coefficients ``coef``."""
+    b = coef[1 : 1 + d]
+    H = np.diag(2.0 * coef[1 + d : 1 + 2 * d])
+    for k, (i, j) in enumerate(itertools.combinations(range(d), 2)):
+        H[i, j] = H[j, i] = coef[1 + 2 * d + k]
+    return b, H
+
+
 def surface_minimizer(coef: np.ndarray, d: int) -> np.ndarray:
     """The minimizer in ``[-1, 1]^d`` of the quadratic with coefficients ``coef``.
 
-    Best point of a ``41^d`` grid, polished by L-BFGS-B within the box (a quadratic that is not
-    convex has its minimum on the boundary, which the grid finds).
+    A convex quadratic whose stationary point ``-H^-1 b`` lies in the box has it as its
+    minimizer (exact); otherwise the best point of a ``41^d`` grid is polished by L-BFGS-B with
+    the exact gradient ``b + H x`` within the box (a quadratic that is not convex has its
+    minimum on the boundary, which the grid finds).
 
     >>> coef = np.array([0.0, -0.6, 0.0, 1.0, 1.0, 0.0])   # (p1 - 0.3)^2 + p2^2 + const
     >>> np.round(surface_minimizer(coef, 2), 4).tolist()
     [0.3, 0.0]
     """
     coef = np.asarray(coef, dtype=float)
+    b, H = _gradient_and_hessian(coef, d)
 
     def q(x: np.ndarray) -> float:
         return float(quadratic_terms(x[None])[0] @ coef)
 
+    if np.all(np.linalg.eigvalsh(H) > 1e-12):
+        x = np.linalg.solve(H, -b) + 0.0  # + 0.0: no negative zero
+        if np.all(np.abs(x) <= 1.0):
+            return x
     G = candidate_grid(d, 41 if d <= 3 else 5)
     x0 = G[int(np.argmin(quadratic_terms(G) @ coef))]
-    res = minimize(q, x0, method="L-BFGS-B", bounds=[(-1.0, 1.0)] * d)
+    res = minimize(
+        q,
+        x0,
+        jac=lambda x: b + H @ x,
+        method="L-BFGS-B",
+        bounds=[(-1.0, 1.0)] * d,
+        options={"ftol": 1e-15, "gtol": 1e-12},
+    )
     x = np.clip(res.x, -1.0, 1.0)
     return x if q(x) <= q(x0) else x0
 
