@@ -252,6 +252,7 @@ class Campaign:
 
         def again() -> Session:
             if restart is not None:
+                recorder.session.close()
                 recorder.session = restart()
             return flight
 
@@ -265,7 +266,10 @@ class Campaign:
             max_windows=self.spec.max_windows,
             max_restarts=self.spec.max_restarts,
         )
-        result = tuner.run(flight, restart=again)
+        try:
+            result = tuner.run(flight, restart=again)
+        finally:
+            recorder.session.close()
         summary = {k: v for k, v in result.to_dict().items() if k not in ("windows", "series")}
         summary["replayed_windows"] = flight.replayed
         with self.journal.atomic() as j:

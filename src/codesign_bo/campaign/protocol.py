@@ -170,7 +170,8 @@ class RecordingSession:
         return result
 
     def close(self) -> None:
-        self.session.close()
+        """The tuner's close (at a relaunch or the end) is handled by the campaign, which
+        closes the wrapped session once it is really done with it."""
 
 
 class ReplaySession:

@@ -232,9 +232,7 @@ def status(
         typer.echo(
             f"best: design {b['id']} {b['design']}, setting {b['control']}, J = {b['cost']:.6g}"
         )
-    typer.echo(
-        f"Eq. 24: {'converged' if st['converged'] else 'not converged'} ({st['stop_reason']})"
-    )
+    typer.echo(f"stopped: {st['stop_reason']}" if st["stopped"] else "Eq. 24: not converged yet")
     typer.echo(f"spend so far (Eq. 50): ${st['spend_usd']:,.2f}")
 
 
