@@ -62,7 +62,7 @@ def fig6_convergence(
     sizes = sorted(histories)
     n_rows = len(plant) + 2
     fig, axes = plt.subplots(
-        n_rows, len(sizes), figsize=(4.2 * len(sizes), 2.25 * n_rows), squeeze=False
+        n_rows, len(sizes), figsize=(max(4.2 * len(sizes), 7.0), 2.25 * n_rows), squeeze=False
     )
     for col, b in enumerate(sizes):
         rows = histories[b]
