@@ -191,3 +191,113 @@ def test_flight_statistics_closed_form():
     assert stats["rms_heading_error_deg"] == pytest.approx(4.0 / np.sqrt(2), rel=1e-4)
     assert stats["mean_zenith_deg"] == pytest.approx(23.0, abs=1e-4)
     assert flight_statistics(SimpleNamespace(t=t, success=False, states={}), 20.0) == {}
+
+
+# --- interrupted, killed and concurrent runs (docs/operations.md) --------------------------
+
+# (signal, sent to the whole group?, completed evaluations to wait for, extra delay in s):
+# random points of the run, drawn once from a fixed seed so the test is reproducible
+_RNG = __import__("random").Random(11)
+KILLS = [
+    (sig, group, _RNG.randint(0, 5), round(_RNG.uniform(0.0, 1.5), 2))
+    for sig, group in (("SIGKILL", False), ("SIGTERM", False), ("SIGINT", True))
+]
+
+
+def _start(out: Path) -> subprocess.Popen:
+    return subprocess.Popen(
+        [*CLI, *ARGS, "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a shell job would be
+    )
+
+
+def _group_alive(pgid: int) -> list[int]:
+    from _process_tools import group_pids
+
+    return group_pids(pgid)
+
+
+@pytest.mark.parametrize(("sig", "group", "wait_for", "delay"), KILLS)
+def test_killed_at_a_random_point_leaves_no_process_and_resumes_exactly(
+    full_run, tmp_path, sig, group, wait_for, delay
+):
+    from _process_tools import wait_gone
+
+    reference, _ = full_run
+    out = tmp_path / "run"
+    proc = _start(out)
+    db = out / "runs.sqlite"
+    deadline = time.monotonic() + 240
+    try:
+        while (
+            _complete_count(db) < wait_for and proc.poll() is None and time.monotonic() < deadline
+        ):
+            time.sleep(0.05)
+        time.sleep(delay)
+        assert proc.poll() is None, "the run finished before it could be stopped"
+        pids = _group_alive(proc.pid)
+        t0 = time.monotonic()
+        if group:
+            os.killpg(proc.pid, getattr(signal, sig))  # Ctrl-C in a terminal
+        else:
+            proc.send_signal(getattr(signal, sig))
+        _, err = proc.communicate(timeout=30)
+        stopped_in = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+    assert wait_gone(pids, timeout=5.0) == [], "a process of the run outlived it by 5 s"
+    assert _group_alive(proc.pid) == []
+    resume = [*CLI, *ARGS, "--out", str(out), "--resume"]
+    if sig != "SIGKILL":
+        assert proc.returncode == 128 + getattr(signal, sig)
+        assert stopped_in < 10.0, stopped_in  # "about 2 s"; generous on a loaded machine
+        assert "Traceback" not in err
+        line = err.strip().splitlines()[-1]
+        name = "Ctrl-C" if sig == "SIGINT" else sig
+        assert line.startswith(f"interrupted ({name}): ") and f"saved in {db}" in line, line
+        import shlex
+
+        suggested = shlex.split(line.split("resume with: ", 1)[1])
+        assert suggested[0] == "codesign-bo" and suggested[-1] == "--resume"
+        resume = [*CLI, *suggested[1:]]  # exactly the command it told us
+        # a study that had not finished must not read as done
+        ref, now = _finished(reference), _finished(out)
+        for bar in (ln for ln in err.splitlines() if ln.startswith("batch size ")):
+            name = "batch-" + bar.split()[2]
+            finished = [r for r in now[name] if r[3] in ("complete", "failed")]
+            if len(finished) < len(ref[name]):
+                assert "interrupted" in bar and "done" not in bar, bar
+    resumed = subprocess.run(resume, capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert _finished(out) == _finished(reference)
+
+
+def test_a_second_run_on_the_same_folder_is_refused_at_once(full_run, tmp_path):
+    reference, _ = full_run
+    out = tmp_path / "shared"
+    first = _start(out)
+    lock = out / ".codesign-bo.lock"
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and str(first.pid) not in (
+            lock.read_text() if lock.exists() else ""
+        ):
+            time.sleep(0.05)
+        for extra in ([], ["--resume"]):
+            second = _run(out, *extra, timeout=60)
+            assert second.returncode == 2, second.stderr
+            err = second.stderr.strip()
+            assert err.startswith("error: --out: ") and f"process {first.pid} on " in err, err
+            assert len(err.splitlines()) == 1 and "Traceback" not in err
+        _, err = first.communicate(timeout=300)  # the first is undisturbed
+        assert first.returncode == 0, err[-3000:]
+    finally:
+        if first.poll() is None:
+            os.killpg(first.pid, signal.SIGKILL)
+            first.communicate()
+    assert _finished(out) == _finished(reference)

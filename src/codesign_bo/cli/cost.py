@@ -51,9 +51,12 @@ def cost(
     ),
 ) -> None:
     """Cost of a water-channel campaign (Eq. 50) with its components (Eq. 46 to 49)."""
+    from dataclasses import fields
+
     from ..economics import CostParameters, c_total, paper_iterations
 
-    with user_errors():
+    flags = {f.name: "--" + f.name.replace("_", "-") for f in fields(CostParameters)}
+    with user_errors({**flags, "batch_size": "--batch-size", "iterations": "--iterations"}):
         params = CostParameters(
             c_eng_per_hour=c_eng_per_hour,
             c_recharge_per_day=c_recharge_per_day,

@@ -103,14 +103,19 @@ def reproduce(
         created = _missing_folders(Path(out))  # removed again if refused before any work
         try:
             out_dir = prepare_out(out)  # refuses '' (it would mean the current folder)
-            lock = OutputLock.folder(out_dir, command=command).acquire()
         except InvalidInputError as exc:
             raise InvalidInputError("--out", exc.problem) from None
-    store = out_dir / STORE_NAME
+        store = out_dir / STORE_NAME
+        try:
+            _check_store(store, sizes, resume)  # read-only, before the lock file is made
+            lock = OutputLock.folder(out_dir, command=command).acquire()
+        except InvalidInputError as exc:  # a store not to be touched, the lock held...
+            _remove_empty(created)
+            if exc.field == "out":
+                raise InvalidInputError("--out", exc.problem) from None
+            raise
     started = False
     try:
-        with user_errors():
-            _check_store(store, sizes, resume)  # before any worker starts
         with interruptible(lambda: _saved(store) + f"; resume with: {resume_command()}") as stop:
             with user_errors(), _dask_errors(executor, address):
                 # Start the workers first: they import torch and build the BAT model while
