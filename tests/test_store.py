@@ -562,3 +562,22 @@ def test_two_writer_processes_do_not_corrupt(tmp_path):
         assert store.conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
         for name in ("a", "b"):
             assert store.counts(name) == {"pending": 0, "running": 0, "complete": 50, "failed": 0}
+
+
+def test_a_full_disk_is_a_clear_error_and_keeps_what_was_committed(tmp_path):
+    # SQLite reports a database that reached max_page_count as it reports a full disk
+    from codesign_bo.errors import InvalidInputError
+
+    path = tmp_path / "full.sqlite"
+    with Store(path) as store:
+        run = store.create_run("r", {"x": 1})
+        store.add_batch(run, 0, [{"x": 0.5}])
+        pages = store.conn.execute("PRAGMA page_count").fetchone()[0]
+        store.conn.execute(f"PRAGMA max_page_count = {pages}")
+        with pytest.raises(InvalidInputError, match="disk is full.*free space.*resume") as info:
+            store.create_run("big", {"blob": "x" * 200_000})
+        assert info.value.field == "store"
+    with Store(path) as store:  # nothing half-written: the committed rows, nothing else
+        assert [r.name for r in store.runs()] == ["r"]
+        assert len(store.evaluations("r")) == 1
+        assert store.conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"

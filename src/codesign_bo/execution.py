@@ -388,7 +388,13 @@ def make_executor(
         if not isinstance(address, str) or not address:
             raise InvalidInputError("address", f"must be a scheduler address, got {address!r}")
         # a scheduler that is not there is an error after this long, not a minute's wait
-        return DaskExecutor(Client(address, timeout=CONNECT_TIMEOUT_S))
+        try:
+            return DaskExecutor(Client(address, timeout=CONNECT_TIMEOUT_S))
+        except (OSError, TimeoutError, ValueError, TypeError) as exc:
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise InvalidInputError(
+                "address", f"cannot connect to the scheduler at {address!r}: {reason}"
+            ) from None
     cluster = LocalCluster(
         n_workers=workers or available_cores(),
         threads_per_worker=1,

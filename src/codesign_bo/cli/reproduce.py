@@ -114,6 +114,13 @@ def reproduce(
             if exc.field == "out":
                 raise InvalidInputError("--out", exc.problem) from None
             raise
+    if lock.previous:  # the kernel freed it when its holder died
+        from ..locking import describe_holder
+
+        console.print(
+            f"note: {out_dir} was left locked by {describe_holder(lock.previous)}, which is "
+            "no longer running; taken over"
+        )
     started = False
     try:
         with interruptible(lambda: _saved(store) + f"; resume with: {resume_command()}") as stop:

@@ -39,9 +39,16 @@ def _plt():
 
 
 def _save(plt, fig, path: Path) -> Path:  # noqa: ANN001
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    """Write the figure beside ``path``, then rename: never a half-written figure."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        fig.tight_layout()
+        fig.savefig(tmp, dpi=110, format=path.suffix[1:] or "png")
+        tmp.replace(path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
     return path
 
 

@@ -70,9 +70,26 @@ def reproduce(
     gt = report.load_ground_truth(ground_truth)
     out = prepare_out(out_dir)
     with OutputLock.folder(out, command=command or None) if lock else contextlib.nullcontext():
-        return _reproduce(
-            out, batch_sizes, settings, workers, executor, address, resume, gt, progress, command
-        )
+        try:
+            return _reproduce(
+                out,
+                batch_sizes,
+                settings,
+                workers,
+                executor,
+                address,
+                resume,
+                gt,
+                progress,
+                command,
+            )
+        except OSError as exc:  # a figure or report the file system refused (full disk...)
+            where = exc.filename or out
+            raise InvalidInputError(
+                "out",
+                f"cannot write {where}: {exc.strerror or exc}; the runs are saved in "
+                f"{out / STORE_NAME}: free space, then resume to write the outputs",
+            ) from None
 
 
 def prepare_out(out_dir: str | Path) -> Path:
@@ -205,7 +222,9 @@ def _reproduce(
     _dump(out / "summary.json", summary)
     _dump(out / "table5.json", table)
     _dump(out / "meta.json", meta)
-    report.write_html(out / "report.html", summary, table, figs, meta)
+    tmp = out / ".report.html.tmp"
+    report.write_html(tmp, summary, table, figs, meta)
+    tmp.replace(out / "report.html")  # never a half-written report in place of a good one
     return summary
 
 

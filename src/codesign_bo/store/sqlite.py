@@ -35,6 +35,9 @@ __all__ = ["Store", "TransitionError", "utc_now"]
 #: How long a writer waits for another writer's lock before giving up (s).
 BUSY_TIMEOUT_S = 30.0
 
+#: SQLite's words for a write the file system refused (full disk, I/O error, read-only).
+_STORAGE_FAILURES = ("disk is full", "disk I/O error", "readonly database")
+
 _EVAL_COLUMNS = (
     "id, run_id, iteration, idx, design, state, cost, control_best, result, failure_reason, "
     "created_at, started_at, finished_at, wall_time_s"
@@ -247,6 +250,15 @@ class Store:
             try:
                 with conn:  # commits, or rolls back and re-raises
                     yield conn
+            except sqlite3.OperationalError as exc:
+                if any(k in str(exc) for k in _STORAGE_FAILURES):
+                    # rolled back: the store holds everything committed before
+                    raise InvalidInputError(
+                        "store",
+                        f"cannot write {self.path!r}: {exc}; everything before is kept: free "
+                        "space (or fix the file system), then resume",
+                    ) from None
+                raise
             finally:
                 self._depth = 0
 
