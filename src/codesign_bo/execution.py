@@ -395,14 +395,17 @@ def make_executor(
             raise InvalidInputError(
                 "address", f"cannot connect to the scheduler at {address!r}: {reason}"
             ) from None
-    cluster = LocalCluster(
-        n_workers=workers or available_cores(),
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=":0",  # a free port, never a clash with another cluster
-        # a worker that loses its scheduler (this process) leaves after this long at most
-        death_timeout=10,
-    )
+    try:
+        cluster = LocalCluster(
+            n_workers=workers or available_cores(),
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",  # a free port, never a clash with another cluster
+            # a worker that loses its scheduler (this process) leaves after this long at most
+            death_timeout=10,
+        )
+    except (OSError, TimeoutError) as exc:
+        raise InvalidInputError("executor", f"cannot start a local Dask cluster: {exc}") from None
     try:
         client = Client(cluster)
         client.register_plugin(_die_with_parent_plugin(os.getpid()))

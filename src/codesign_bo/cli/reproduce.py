@@ -124,7 +124,7 @@ def reproduce(
     started = False
     try:
         with interruptible(lambda: _saved(store) + f"; resume with: {resume_command()}") as stop:
-            with user_errors(), _dask_errors(executor, address):
+            with user_errors({"address": "--address", "executor": "--executor"}):
                 # Start the workers first: they import torch and build the BAT model while
                 # this process imports the rest.
                 pool = make_executor(executor, workers, address, fast_exit=True)  # type: ignore[arg-type]
@@ -222,26 +222,6 @@ def _saved(store: Path) -> str:
     except sqlite3.Error:
         return f"every finished evaluation is saved in {store}"
     return f"{n} finished evaluation{'s' * (n != 1)} saved in {store}"
-
-
-@contextlib.contextmanager
-def _dask_errors(executor: str, address: str | None) -> Iterator[None]:
-    """A Dask scheduler that cannot be reached is a user error, not a traceback."""
-    from ..errors import InvalidInputError
-
-    if executor != "dask":
-        yield
-        return
-    try:
-        yield
-    except (OSError, TimeoutError, ValueError, TypeError) as exc:
-        if isinstance(exc, InvalidInputError):
-            raise
-        where = f"the scheduler at {address!r}" if address else "a local Dask cluster"
-        raise InvalidInputError(
-            "--address" if address else "--executor",
-            f"cannot connect to {where}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
-        ) from None
 
 
 @contextlib.contextmanager
