@@ -388,15 +388,24 @@ def make_executor(
         if not isinstance(address, str) or not address:
             raise InvalidInputError("address", f"must be a scheduler address, got {address!r}")
         # a scheduler that is not there is an error after this long, not a minute's wait
-        return DaskExecutor(Client(address, timeout=CONNECT_TIMEOUT_S))
-    cluster = LocalCluster(
-        n_workers=workers or available_cores(),
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=":0",  # a free port, never a clash with another cluster
-        # a worker that loses its scheduler (this process) leaves after this long at most
-        death_timeout=10,
-    )
+        try:
+            return DaskExecutor(Client(address, timeout=CONNECT_TIMEOUT_S))
+        except (OSError, TimeoutError, ValueError, TypeError) as exc:
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise InvalidInputError(
+                "address", f"cannot connect to the scheduler at {address!r}: {reason}"
+            ) from None
+    try:
+        cluster = LocalCluster(
+            n_workers=workers or available_cores(),
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0",  # a free port, never a clash with another cluster
+            # a worker that loses its scheduler (this process) leaves after this long at most
+            death_timeout=10,
+        )
+    except (OSError, TimeoutError) as exc:
+        raise InvalidInputError("executor", f"cannot start a local Dask cluster: {exc}") from None
     try:
         client = Client(cluster)
         client.register_plugin(_die_with_parent_plugin(os.getpid()))
