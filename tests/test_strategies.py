@@ -1,8 +1,10 @@
 """Every strategy end to end on the spring-mass example plant, against its known optimum.
 
-The tolerance: the best cost found within 2 % of the known optimum's (the sequential design,
+The tolerance: the best cost found within 2 % of the known optimum's (10 % for random search) (the sequential design,
 best passive plant then tuned, is 6.2 % above it; the design-space centre 30 %).  One seed, the
-example's own budgets (8 outer iterations at most), two designs per BO batch.
+example's own budgets (8 outer iterations at most), two designs per nested BO batch; the joint
+strategy gets four per batch (each of its evaluations is one window, a tenth of a nested
+experiment's, so with two it sees 16 windows in all).
 """
 
 from __future__ import annotations
@@ -14,10 +16,13 @@ from codesign_bo.benchmark.tasks import run_task
 from codesign_bo.nested.strategies import STRATEGY_NAMES, get_strategy
 
 TOLERANCE = 0.02
+#: random search is the floor the model-based strategies are measured against: 16 uniform
+#: designs in 2-D land within 10 % (better than the centre's 30 %), not within 2 %
+TOLERANCES = {"random": 0.10}
 
 
 def _batch(name: str) -> int:
-    return 9 if name == "doe-es" else 2
+    return {"doe-es": 9, "joint-qlognei": 4}.get(name, 2)
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +35,8 @@ def test_strategy_finds_the_spring_mass_optimum(name, problem):
     m = run_task({"strategy": name, "batch_size": _batch(name), "seed": 0}, "spring-mass", False)
     assert "error" not in m, m.get("traceback")
     assert m["regret"] >= -1e-9
-    assert m["regret"] / problem.optimum_cost < TOLERANCE, (m["best_design"], m["best_control"])
+    tol = TOLERANCES.get(name, TOLERANCE)
+    assert m["regret"] / problem.optimum_cost < tol, (m["best_design"], m["best_control"])
     s = get_strategy(name)
     if s.joint:  # one window per evaluation, the control chosen outside
         assert m["inner_windows"] == m["experiments"]
