@@ -5,6 +5,10 @@ One seed is one reproduction (``codesign-bo reproduce --seed S``, default budget
 to ``benchmarks/results/reproduce_seeds.json``.
 
     python benchmarks/reproduce_seeds.py [--seeds 0-9] [--workers 2] [--failures feasibility]
+
+Superseded by ``codesign-bo benchmark --strategies local-penalization --batch-sizes 1,3,4
+--seeds 0-29`` (the same studies, one task per batch size and seed, on a pool or Dask, with a
+resumable store and the claims tested); kept working so its stored results can be remade.
 """
 
 from __future__ import annotations
