@@ -150,6 +150,7 @@ def test_space_file_errors_name_the_key(tmp_path):
         good + "\n[economics]\nm = -1\n": "economics.m: must be a non-negative integer",
         "batch_size = [": "not valid TOML",
         good.replace("[plant.a]", "[plant.a]\nstep = 1"): "plant.a.step: unknown key",
+        '"a\\nb" = 1\n' + good: r"s.toml: 'a\\nb': unknown key",  # a key with a newline
     }
     for text, msg in cases.items():
         p = tmp_path / "s.toml"

@@ -15,7 +15,7 @@ import uuid
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
@@ -208,6 +208,7 @@ lines = st.one_of(
 
 @FUZZ
 @given(sent=st.lists(lines, min_size=1, max_size=4))
+@example(sent=['{"\\u0085": null}'])  # a key with a line break of its own (found by hypothesis)
 def test_malformed_protocol_lines_are_refused_and_change_nothing(template, tmp_path, sent):
     sent = [s for s in sent if not is_answer(s, 2)]  # window 2 is the one being flown
     if not sent:

@@ -36,6 +36,7 @@ from typing import Any
 
 from ..errors import InvalidInputError, StateError
 from ..nested.protocols import Session, WindowResult
+from .spec import printable
 
 __all__ = [
     "LabHungUp",
@@ -88,7 +89,9 @@ def parse_answer(line: str, k: int) -> tuple[bool, float, str]:
         raise ProtocolError("line", f"expected a JSON object, got {line.strip()[:80]!r}")
     unknown = sorted(set(msg) - _ANSWER_KEYS)
     if unknown:
-        raise ProtocolError(unknown[0], "unknown key; an answer has window and cost (or failed)")
+        raise ProtocolError(
+            printable(unknown[0]), "unknown key; an answer has window and cost (or failed)"
+        )
     w = msg.get("window")
     if isinstance(w, bool) or not isinstance(w, int):
         raise ProtocolError("window", f"must be the integer window index {k}, got {w!r}")

@@ -44,7 +44,18 @@ from ..errors import InvalidInputError
 from ..nested.windows import WindowSchedule
 from ..space import Parameter, Space
 
-__all__ = ["CampaignSpec"]
+__all__ = ["CampaignSpec", "printable"]
+
+
+def printable(text: str) -> str:
+    """``text`` as it can appear inside a one-line message: as is when it is printable, else
+    its repr (a key holding a newline or U+0085 must not break the ``error:`` line).
+
+    >>> printable("outer"), printable("a\\u0085b")
+    ('outer', "'a\\x85b'")
+    """
+    return text if text.isprintable() else repr(text)
+
 
 _TOP = ("batch_size", "n_initial", "seed", "failures", "plant", "control", "outer", "inner")
 _TOP += ("windows", "economics")
@@ -112,7 +123,7 @@ class CampaignSpec:
         """Build from parsed TOML (or a stored campaign's config)."""
 
         def err(key: str, problem: str) -> InvalidInputError:
-            return InvalidInputError(f"{where}: {key}", problem)
+            return InvalidInputError(f"{printable(where)}: {printable(key)}", problem)
 
         def table(key: str, allowed: tuple[str, ...] | None) -> dict[str, Any]:
             value = data.get(key, {})
