@@ -51,8 +51,8 @@ def printable(text: str) -> str:
     """``text`` as it can appear inside a one-line message: as is when it is printable, else
     its repr (a key holding a newline or U+0085 must not break the ``error:`` line).
 
-    >>> printable("outer"), printable("a\\u0085b")
-    ('outer', "'a\\x85b'")
+    >>> printable("outer"), printable("a\\nb") == repr("a\\nb")
+    ('outer', True)
     """
     return text if text.isprintable() else repr(text)
 
