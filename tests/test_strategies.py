@@ -46,3 +46,21 @@ def test_strategy_finds_the_spring_mass_optimum(name, problem):
         assert m["inner_windows"] > m["experiments"]
     if name == "doe-es":
         assert m["experiments"] == 9 * m["iterations"]
+
+
+@pytest.mark.parametrize("rule", ["qlognei", "thompson", "random"])
+def test_batch_rules_with_the_feasibility_weight(rule):
+    """The BAT's settings weight the acquisition by P(feasible) once a design has failed;
+    qlognei used to fail there (the weighted acquisition had no X_pending before its first
+    set_X_pending, which optimize_acqf(sequential=True) reads)."""
+    from codesign_bo import BatchBayesianOptimizer, Space
+
+    opt = BatchBayesianOptimizer(
+        Space({"a": (0.0, 1.0), "b": (0.0, 1.0)}), 3, seed=1, batch_rule=rule,
+        failures="feasibility", n_initial=4,
+    )  # fmt: skip
+    first = opt.ask()
+    opt.tell(first[:3], [(d["a"] - 0.3) ** 2 + d["b"] for d in first[:3]])
+    opt.tell_failed(first[3:], "crashed")
+    batch = opt.ask()
+    assert len(batch) == 3 and opt.batches[-1]["p_feasible"] != []

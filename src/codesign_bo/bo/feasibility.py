@@ -66,6 +66,8 @@ class FeasibilityWeighted(AcquisitionFunction):
         self.base = base
         self.feasibility = feasibility
         self.marginals = marginals(feasibility)  # the label GP's, factored once
+        # optimize_acqf(sequential=True) reads X_pending before its first set_X_pending
+        self.X_pending = getattr(base, "X_pending", None)
 
     def set_X_pending(self, X_pending: Tensor | None = None) -> None:
         """Pending points go to the base acquisition (for the greedy ``optimize_acqf`` loop)."""
