@@ -206,5 +206,5 @@ def test_cli_table_and_override():
 def test_cli_user_error_exit_2():
     result = CliRunner().invoke(app, ["cost", "--batch-size", "0", "--iterations", "2"])
     assert result.exit_code == 2
-    assert "batch_size" in result.output
+    assert "--batch-size" in result.output  # the option the user typed
     assert "Traceback" not in result.output
