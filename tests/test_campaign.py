@@ -150,6 +150,7 @@ def test_space_file_errors_name_the_key(tmp_path):
         good + "\n[economics]\nm = -1\n": "economics.m: must be a non-negative integer",
         "batch_size = [": "not valid TOML",
         good.replace("[plant.a]", "[plant.a]\nstep = 1"): "plant.a.step: unknown key",
+        '"a\\nb" = 1\n' + good: r"s.toml: 'a\\nb': unknown key",  # a key with a newline
     }
     for text, msg in cases.items():
         p = tmp_path / "s.toml"
@@ -285,3 +286,38 @@ def test_tuner_and_record_at_once_lose_no_update(tmp_path):
         assert st["designs"]["complete"] == 2
         assert c.design(b.id).cost == 3.5 and c.design(a.id).cost == msg["best_cost"]
         assert len(c.store.windows(a.id)) == answered
+
+
+def test_a_second_tuner_for_the_same_flight_is_refused(tmp_path):
+    from codesign_bo.locking import OutputLock
+
+    db = tmp_path / "c.sqlite"
+    with Campaign.init("l", TOY, db=db) as c:
+        a, _ = c.suggest()
+    with OutputLock.store_run(db, f"l.design-{a.id}", command="the first tuner"):
+        r = CliRunner().invoke(
+            app, ["campaign", "tune", "l", "--design", str(a.id), "--db", str(db)], input=""
+        )
+    assert r.exit_code == 2 and r.stdout == ""
+    assert r.stderr.startswith("error: run: ") and "the first tuner" in r.stderr
+    with Store(db) as s:
+        assert s.get_evaluation(a.id).state.value == "pending"
+
+
+def test_a_file_that_is_not_a_store_or_is_newer_is_refused(tmp_path):
+    run = CliRunner().invoke
+    text = tmp_path / "notes.sqlite"
+    text.write_text("lab notes, not a database\n")
+    r = run(app, ["campaign", "status", "x", "--db", str(text)])
+    assert r.exit_code == 2 and len(r.stderr.splitlines()) == 1 and "not" in r.stderr
+    assert text.read_text() == "lab notes, not a database\n"
+    db = tmp_path / "new.sqlite"
+    Campaign.init("x", TOY, db=db).close()
+    conn = sqlite3.connect(db)
+    conn.execute(
+        "UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION + 1),)
+    )
+    conn.commit()
+    conn.close()
+    r = run(app, ["campaign", "suggest", "x", "--db", str(db)])
+    assert r.exit_code == 2 and "newer" in r.stderr and r.stdout == ""

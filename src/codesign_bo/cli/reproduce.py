@@ -100,26 +100,35 @@ def reproduce(
             gt = report.load_ground_truth(ground_truth)
         except InvalidInputError as exc:
             raise InvalidInputError("--ground-truth", exc.problem) from None
+        created = _missing_folders(Path(out))  # removed again if refused before any work
         try:
             out_dir = prepare_out(out)  # refuses '' (it would mean the current folder)
-            lock = OutputLock.folder(out_dir, command=command).acquire()
         except InvalidInputError as exc:
             raise InvalidInputError("--out", exc.problem) from None
-    store = out_dir / STORE_NAME
-    try:
-        with user_errors():
-            if not resume:  # before any worker starts
-                from ..reproduce.study import _refuse_existing, run_name
+        store = out_dir / STORE_NAME
+        try:
+            _check_store(store, sizes, resume)  # read-only, before the lock file is made
+            lock = OutputLock.folder(out_dir, command=command).acquire()
+        except InvalidInputError as exc:  # a store not to be touched, the lock held...
+            _remove_empty(created)
+            if exc.field == "out":
+                raise InvalidInputError("--out", exc.problem) from None
+            raise
+    if lock.previous:  # the kernel freed it when its holder died
+        from ..locking import describe_holder
 
-                try:
-                    _refuse_existing(store, [run_name(b) for b in sizes])
-                except InvalidInputError as exc:
-                    raise InvalidInputError("--out", exc.problem) from None
+        console.print(
+            f"note: {out_dir} was left locked by {describe_holder(lock.previous)}, which is "
+            "no longer running; taken over"
+        )
+    started = False
+    try:
         with interruptible(lambda: _saved(store) + f"; resume with: {resume_command()}") as stop:
-            with user_errors(), _dask_errors(executor, address):
+            with user_errors({"address": "--address", "executor": "--executor"}):
                 # Start the workers first: they import torch and build the BAT model while
                 # this process imports the rest.
                 pool = make_executor(executor, workers, address, fast_exit=True)  # type: ignore[arg-type]
+            started = True
             try:
                 if executor == "process":
                     for _ in range(workers or available_cores()):
@@ -150,6 +159,52 @@ def reproduce(
         _print_summary(summary, out_dir, console)
     finally:
         lock.release()
+        if not started:  # refused before any work: leave no trace
+            _remove_empty(created)
+
+
+def _missing_folders(folder: Path) -> list[Path]:
+    """``folder`` and its parents that do not exist yet, deepest first."""
+    out = []
+    with contextlib.suppress(OSError):
+        for p in [folder, *folder.parents]:
+            if p.exists():
+                break
+            out.append(p)
+    return out
+
+
+def _remove_empty(folders: list[Path]) -> None:
+    """Remove these folders (deepest first) while they hold nothing but a lock file."""
+    from ..locking import LOCK_NAME
+
+    for folder in folders:
+        try:
+            if {p.name for p in folder.iterdir()} - {LOCK_NAME}:
+                return
+            (folder / LOCK_NAME).unlink(missing_ok=True)
+            folder.rmdir()
+        except OSError:
+            return
+
+
+def _check_store(store: Path, sizes: list[int], resume: bool) -> None:
+    """An existing store is opened and its runs read (refusing a foreign or damaged file, or
+    runs that exist without --resume) before anything starts."""
+    from ..errors import InvalidInputError
+    from ..reproduce.study import _refuse_existing, run_name
+    from ..store import Store
+
+    if not store.exists():
+        return
+    try:
+        if not resume:
+            _refuse_existing(store, [run_name(b) for b in sizes])
+        with Store(store) as s:
+            for b in sizes:
+                s.find_run(run_name(b))  # reads (checks) its config
+    except InvalidInputError as exc:
+        raise InvalidInputError("--out", exc.problem if exc.field == "out" else str(exc)) from None
 
 
 def _saved(store: Path) -> str:
@@ -167,26 +222,6 @@ def _saved(store: Path) -> str:
     except sqlite3.Error:
         return f"every finished evaluation is saved in {store}"
     return f"{n} finished evaluation{'s' * (n != 1)} saved in {store}"
-
-
-@contextlib.contextmanager
-def _dask_errors(executor: str, address: str | None) -> Iterator[None]:
-    """A Dask scheduler that cannot be reached is a user error, not a traceback."""
-    from ..errors import InvalidInputError
-
-    if executor != "dask":
-        yield
-        return
-    try:
-        yield
-    except (OSError, TimeoutError, ValueError, TypeError) as exc:
-        if isinstance(exc, InvalidInputError):
-            raise
-        where = f"the scheduler at {address!r}" if address else "a local Dask cluster"
-        raise InvalidInputError(
-            "--address" if address else "--executor",
-            f"cannot connect to {where}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
-        ) from None
 
 
 @contextlib.contextmanager
@@ -229,7 +264,13 @@ def _progress_bars(
             with st.lock:
                 if st.done:
                     finished.add(st.batch_size)
-                flight = "done" if st.done else f"{st.in_flight} designs in flight"
+                flight = (
+                    "stopped"
+                    if st.stopped
+                    else "done"
+                    if st.done
+                    else f"{st.in_flight} designs in flight"
+                )
                 bars.update(
                     tasks[st.batch_size],
                     completed=min(st.iteration, max_iterations),

@@ -39,9 +39,16 @@ def _plt():
 
 
 def _save(plt, fig, path: Path) -> Path:  # noqa: ANN001
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    """Write the figure beside ``path``, then rename: never a half-written figure."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        fig.tight_layout()
+        fig.savefig(tmp, dpi=110, format=path.suffix[1:] or "png")
+        tmp.replace(path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
     return path
 
 
@@ -62,7 +69,7 @@ def fig6_convergence(
     sizes = sorted(histories)
     n_rows = len(plant) + 2
     fig, axes = plt.subplots(
-        n_rows, len(sizes), figsize=(4.2 * len(sizes), 2.25 * n_rows), squeeze=False
+        n_rows, len(sizes), figsize=(max(4.2 * len(sizes), 7.0), 2.25 * n_rows), squeeze=False
     )
     for col, b in enumerate(sizes):
         rows = histories[b]

@@ -70,9 +70,26 @@ def reproduce(
     gt = report.load_ground_truth(ground_truth)
     out = prepare_out(out_dir)
     with OutputLock.folder(out, command=command or None) if lock else contextlib.nullcontext():
-        return _reproduce(
-            out, batch_sizes, settings, workers, executor, address, resume, gt, progress, command
-        )
+        try:
+            return _reproduce(
+                out,
+                batch_sizes,
+                settings,
+                workers,
+                executor,
+                address,
+                resume,
+                gt,
+                progress,
+                command,
+            )
+        except OSError as exc:  # a figure or report the file system refused (full disk...)
+            where = exc.filename or out
+            raise InvalidInputError(
+                "out",
+                f"cannot write {where}: {exc.strerror or exc}; the runs are saved in "
+                f"{out / STORE_NAME}: free space, then resume to write the outputs",
+            ) from None
 
 
 def prepare_out(out_dir: str | Path) -> Path:
@@ -80,14 +97,13 @@ def prepare_out(out_dir: str | Path) -> Path:
     if isinstance(out_dir, str) and not out_dir.strip():
         raise InvalidInputError("out", "must be a folder name, got an empty string")
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise InvalidInputError("out", f"{str(out)!r} exists and is not a directory")
     try:
+        if out.exists() and not out.is_dir():
+            raise InvalidInputError("out", f"{str(out)!r} exists and is not a directory")
         out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InvalidInputError(
-            "out", f"cannot create {str(out)!r}: {exc.strerror or exc}"
-        ) from None
+    except OSError as exc:  # a name too long, a read-only file system...
+        shown = str(out) if len(str(out)) <= 80 else str(out)[:77] + "..."
+        raise InvalidInputError("out", f"cannot create {shown!r}: {exc.strerror or exc}") from None
     if not os.access(out, os.W_OK | os.X_OK):
         raise InvalidInputError("out", f"{str(out)!r} is not writable")
     return out
@@ -206,7 +222,9 @@ def _reproduce(
     _dump(out / "summary.json", summary)
     _dump(out / "table5.json", table)
     _dump(out / "meta.json", meta)
-    report.write_html(out / "report.html", summary, table, figs, meta)
+    tmp = out / ".report.html.tmp"
+    report.write_html(tmp, summary, table, figs, meta)
+    tmp.replace(out / "report.html")  # never a half-written report in place of a good one
     return summary
 
 

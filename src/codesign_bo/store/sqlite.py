@@ -28,12 +28,15 @@ from .records import (
     Window,
     WindowRecord,
 )
-from .schema import ensure_schema
+from .schema import check_existing, ensure_schema
 
 __all__ = ["Store", "TransitionError", "utc_now"]
 
 #: How long a writer waits for another writer's lock before giving up (s).
 BUSY_TIMEOUT_S = 30.0
+
+#: SQLite's words for a write the file system refused (full disk, I/O error, read-only).
+_STORAGE_FAILURES = ("disk is full", "disk I/O error", "readonly database")
 
 _EVAL_COLUMNS = (
     "id, run_id, iteration, idx, design, state, cost, control_best, result, failure_reason, "
@@ -178,6 +181,10 @@ class Store:
             try:
                 conn.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
                 conn.execute("PRAGMA foreign_keys = ON")
+                if not self._memory and os.path.getsize(self.path) > 0:
+                    # a file that is not ours is refused before anything is written to it
+                    # (switching to WAL rewrites its header)
+                    check_existing(conn, repr(self.path))
                 if not self._memory:
                     mode = conn.execute("PRAGMA journal_mode = WAL").fetchone()[0]
                     if mode.lower() != "wal":  # pragma: no cover - e.g. network file systems
@@ -243,6 +250,15 @@ class Store:
             try:
                 with conn:  # commits, or rolls back and re-raises
                     yield conn
+            except sqlite3.OperationalError as exc:
+                if any(k in str(exc) for k in _STORAGE_FAILURES):
+                    # rolled back: the store holds everything committed before
+                    raise InvalidInputError(
+                        "store",
+                        f"cannot write {self.path!r}: {exc}; everything before is kept: free "
+                        "space (or fix the file system), then resume",
+                    ) from None
+                raise
             finally:
                 self._depth = 0
 
@@ -323,7 +339,8 @@ class Store:
 
     @staticmethod
     def _run(row: sqlite3.Row) -> RunRecord:
-        return RunRecord(row["id"], row["name"], row["created_at"], _json.loads(row["config"]))
+        config = _json.loads(row["config"], f"run {row['name']!r} config")
+        return RunRecord(row["id"], row["name"], row["created_at"], config)
 
     # --- batches --------------------------------------------------------------------
     def add_batch(
