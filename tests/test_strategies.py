@@ -64,3 +64,23 @@ def test_batch_rules_with_the_feasibility_weight(rule):
     opt.tell_failed(first[3:], "crashed")
     batch = opt.ask()
     assert len(batch) == 3 and opt.batches[-1]["p_feasible"] != []
+
+
+def test_softplus_of_a_very_negative_raw_hyperparameter_does_not_overflow():
+    """Seed 10 of the BAT benchmark (local penalization, one design per batch) drove a GP
+    hyperparameter's raw value so low that exp(-raw) overflowed in the fast fit."""
+    import numpy as np
+    import torch
+
+    from codesign_bo.bo import likelihood, surrogate
+
+    X = torch.rand(6, 2, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    prob = likelihood.problem_of(surrogate.fit_gp(X, torch.sin(3 * X).sum(-1)))
+    for raw in (-800.0, -31.0, -25.0):
+        values = prob._values(np.full_like(prob.theta(), raw))
+        v, s = values["outputscale"]
+        ref_v, ref_s = likelihood._softplus(np.array([raw]))
+        assert np.isfinite(v).all() and np.isfinite(s).all()
+        assert np.allclose(v, ref_v, rtol=1e-12, atol=0) and np.allclose(
+            s, ref_s, rtol=1e-9, atol=0
+        )

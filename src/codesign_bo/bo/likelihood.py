@@ -175,6 +175,8 @@ class MLLProblem:
                 r0 = float(raw[0])
                 if r0 > 20.0:
                     v, s = np.array([r0 + p.lower]), np.ones(1)
+                elif r0 < -30.0:  # exp(-r0) would overflow; softplus(r) = exp(r) here
+                    v, s = np.array([math.exp(r0) + p.lower]), np.array([math.exp(r0)])
                 else:
                     v = np.array([math.log1p(math.exp(r0)) + p.lower])
                     s = np.array([1.0 / (1.0 + math.exp(-r0))])
