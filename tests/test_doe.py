@@ -157,3 +157,13 @@ def test_optimizer_rebuilds_exactly_and_handles_failures():
 def test_optimizer_refuses_too_small_batches():
     with pytest.raises(InvalidInputError, match="batch_size"):
         GOptimalDesign(Space({"a": (0.0, 1.0), "b": (0.0, 1.0)}), 7)
+
+
+def test_batches_stay_inside_the_bounds_at_round_off():
+    """doe-es on the BAT (quick budget, seed 2) recentred a box on the upper bound of
+    x_cm - x_cb, where lo + (hi - lo) rounded one ulp above 0.03 and the design was refused."""
+    from codesign_bo.benchmark.tasks import run_task
+
+    m = run_task({"strategy": "doe-es", "batch_size": 9, "seed": 2}, "bat", True)
+    assert "error" not in m, m.get("traceback")
+    assert m["experiments"] == 9 * m["iterations"]

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from .. import economics
-from ..errors import InvalidInputError
 from .problems import load_problem
 
 __all__ = ["Task", "run_task", "metrics_of"]
@@ -73,9 +72,8 @@ def run_task(task: Mapping[str, Any], plant: str, quick: bool) -> dict[str, Any]
 
         result = codesign.run(callbacks=Callbacks(on_evaluation=on_evaluation))
         out = metrics_of(result, problem, strategy.joint, windows=windows[0])
-    except InvalidInputError:
-        raise
-    except Exception as exc:  # a bug in a strategy must not end the benchmark
+    except Exception as exc:  # a bug in a strategy must not end the benchmark (nor, raised in
+        # a worker, break the pool: some exceptions do not survive pickling)
         out = {"error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(limit=8)}
     out.update(dict(task))
     out["wall_time_s"] = time.perf_counter() - t0

@@ -523,7 +523,8 @@ class GOptimalDesign:
         box = self.boxes()[-1]
         lo, hi = box.limits(sp)
         C = candidate_grid(sp.dim, self.levels)
-        phys = lo + (C + 1) / 2 * (hi - lo)
+        # clipped: lo + (hi - lo) can round one ulp past the upper bound
+        phys = np.clip(lo + (C + 1) / 2 * (hi - lo), sp.lower, sp.upper)
         tried = (
             np.array([sp.to_unit([e.design])[0] for e in self._evals])
             if self._evals
