@@ -196,7 +196,7 @@ def test_cli_walkthrough_and_protocol_errors(tmp_path):
     st = json.loads(r.stdout)
     assert st["designs"]["running"] == 1 and st["best"] is None
     r = run(app, ["campaign", "retry", "t", "--design", ident, "--db", db])
-    assert r.exit_code == 2 and r.stderr.startswith("error: design: ")
+    assert r.exit_code == 2 and r.stderr.startswith("error: --design: ")
     r = run(app, ["campaign", "status", "nope", "--db", db])
     assert r.exit_code == 2 and "no campaign 'nope'" in r.stderr
     r = run(app, ["campaign", "export", "t", "--format", "json", "--db", db])
@@ -321,3 +321,42 @@ def test_a_file_that_is_not_a_store_or_is_newer_is_refused(tmp_path):
     conn.close()
     r = run(app, ["campaign", "suggest", "x", "--db", str(db)])
     assert r.exit_code == 2 and "newer" in r.stderr and r.stdout == ""
+
+
+def test_a_refused_init_stores_nothing(tmp_path, monkeypatch):
+    """Whatever the outer optimizer refuses is refused before the campaign is stored: by the
+    spec's own check, and, if only building the campaign finds it, by rolling back."""
+    import codesign_bo.bo.optimizer as optimizer
+    from codesign_bo.journal import Journal
+
+    db = tmp_path / "c.sqlite"
+    Campaign.init("kept", TOY, db=db).close()
+    with Store(db) as s:
+        before = [(r.name, r.config) for r in s.runs()]
+    # the spec checks the limits the optimizer enforces, naming the option or the file's key
+    with pytest.raises(InvalidInputError, match="^batch_size: 100000 is more than the limit"):
+        Campaign.init("big", TOY, db=db, batch_size=100000)
+    with pytest.raises(InvalidInputError, match="n_initial: 1000 is more than the limit of 256"):
+        toy_spec(n_initial=1000)
+    # a limit the spec does not know itself: building the optimizer in the spec finds it
+    monkeypatch.setattr(optimizer, "MAX_BATCH_SIZE", 1)
+    with pytest.raises(InvalidInputError, match="batch_size: 2 is more than the limit of 1"):
+        CampaignSpec.from_file(TOY)
+    monkeypatch.undo()
+    # refused while the campaign is built (its journal): the new run is rolled back
+
+    def refuse(*args, **kwargs):
+        raise InvalidInputError("batch_size", "refused by the optimizer")
+
+    monkeypatch.setattr(Journal, "open", refuse)
+    with pytest.raises(InvalidInputError, match="refused by the optimizer"):
+        Campaign.init("new", TOY, db=db)
+    monkeypatch.undo()
+    with Store(db) as s:
+        assert [(r.name, r.config) for r in s.runs()] == before
+    with Campaign.init("new", TOY, db=db) as c:  # and it works once nothing refuses
+        assert len(c.suggest()) == 2
+    missing = tmp_path / "missing.sqlite"
+    with pytest.raises(InvalidInputError, match="batch_size"):
+        Campaign.init("big", TOY, db=missing, batch_size=100000)
+    assert not missing.exists()

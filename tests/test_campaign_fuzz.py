@@ -244,3 +244,83 @@ def test_lines_after_done_are_refused(template, tmp_path):
         "error: line: arrived after done and is ignored: 'hello'",
     ]
     assert snapshot(db) == before
+
+
+LONG = "x" * 300  # a file name longer than the file system holds
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["init", "new", "--space", "{toy}", "--batch-size", "100000"], "--batch-size: 100000 "),
+        (["init", "new", "--space", "{toy}", "--batch-size", "0"], "--batch-size: must be"),
+        (["init", "z", "--space", "{toy}", "--batch-size", "100000"], "--batch-size: 100000 "),
+        (["init", "new", "--space", "{tmp}/none.toml"], "--space: no such file"),
+        (["suggest", "z", "--more", "0"], "--more: must be an integer >= 1, got 0"),
+        (["suggest", "z", "--more", "-1"], "--more: must be an integer >= 1, got -1"),
+        (["suggest", "z", "--more", "1000000"], "--more: 1000000 is more than the limit of 256"),
+        (["suggest", "z", "--out", "{tmp}/" + LONG + ".csv"], "--out: cannot use"),
+        (["suggest", "z", "--out", "{tmp}"], "--out: "),
+        (["export", "z", "--out", "{tmp}/" + LONG + ".csv"], "--out: cannot use"),
+        (["export", "z", "--out", "{tmp}/no/x.csv"], "--out: folder "),
+        (["export", "z", "--format", "xml"], "--format: must be csv or json"),
+        (["report", "z", "--out", "{tmp}/" + LONG], "--out: cannot create"),
+        (["report", "z", "--out", "{tmp}/rep", "--design", "999"], "--design: campaign 'z' has"),
+        (["tune", "z", "--design", "999"], "--design: campaign 'z' has no design 999"),
+        (["retry", "z", "--design", "999"], "--design: campaign 'z' has no design 999"),
+        (["record", "z", "{tmp}"], "results: '{tmp}' is a folder"),
+        (["record", "z", "{tmp}/none.csv"], "results: no such file"),
+        (["status", "nope"], "name: no campaign 'nope'"),
+    ],
+)
+def test_bad_options_name_the_flag_and_change_nothing(template, tmp_path, args, expected):
+    """Each refusal: one ``error: <flag>: <problem>`` line, exit 2, nothing written."""
+    db = fresh(template, tmp_path)
+    before, files = snapshot(db), sorted(tmp_path.iterdir())
+    fill = {"{toy}": str(TOY), "{tmp}": str(tmp_path)}
+    argv = []
+    for a in args:
+        for k, v in fill.items():
+            a = a.replace(k, v)
+        argv.append(a)
+    r = CliRunner().invoke(app, ["campaign", *argv, "--db", str(db)], input="")
+    for k, v in fill.items():
+        expected = expected.replace(k, v)
+    assert r.exit_code == 2 and r.stdout == "", r.output
+    assert r.stderr.splitlines() == [r.stderr.strip()] and "Traceback" not in r.stderr
+    assert r.stderr.startswith("error: " + expected), r.stderr
+    assert snapshot(db) == before
+    assert sorted(tmp_path.iterdir()) == files  # no output, lock or stray folder left
+
+
+@pytest.mark.parametrize(
+    ("db", "expected"),
+    [
+        (LONG + ".sqlite", "--db: cannot use"),
+        ("x" * 250, "--db: file name longer than"),  # the file fits, its -journal would not
+        (".", "--db: '.' is a folder"),
+        ("no/c.sqlite", "--db: directory 'no' does not exist"),
+    ],
+)
+@pytest.mark.parametrize("command", ["init", "status"])
+def test_bad_db_paths_are_one_line_and_create_nothing(tmp_path, monkeypatch, db, expected, command):
+    monkeypatch.chdir(tmp_path)
+    args = ["--space", str(TOY)] if command == "init" else []
+    r = CliRunner().invoke(app, ["campaign", command, "c", *args, "--db", db])
+    if command == "status" and db.startswith("no/"):
+        expected = "--db: no campaign file"
+    elif command == "status" and db == "x" * 250:
+        expected = "--db: no campaign file"
+    assert r.exit_code == 2 and r.stderr.startswith("error: " + expected), r.stderr
+    assert len(r.stderr.splitlines()) == 1 and "Traceback" not in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_space_file_named_like_an_option_keeps_its_name(tmp_path, monkeypatch):
+    """``space.toml: batch_size`` is a key of that file, not the --space option."""
+    monkeypatch.chdir(tmp_path)
+    Path("space.toml").write_text(TOY.read_text().replace("batch_size = 2", "batch_size = 999"))
+    r = CliRunner().invoke(app, ["campaign", "init", "c", "--space", "space.toml"])
+    assert r.exit_code == 2
+    assert r.stderr == "error: space.toml: batch_size: 999 is more than the limit of 256\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["space.toml"]

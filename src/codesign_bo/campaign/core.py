@@ -53,7 +53,7 @@ from ..nested.protocols import Session, WindowResult
 from ..store import EvaluationRecord, Store, Window
 from .protocol import RecordingSession, ReplaySession, done_line
 from .results import ResultRow, batch_csv, read_results
-from .spec import CampaignSpec
+from .spec import CampaignSpec, check_batch_size
 
 __all__ = ["Campaign", "DEFAULT_DB"]
 
@@ -75,10 +75,41 @@ class Campaign:
 
     # ------------------------------------------------------------------ open / close
     @staticmethod
-    def _open_store(db: str | os.PathLike[str] | Store) -> tuple[Store, bool]:
+    def _open_store(db: str | os.PathLike[str] | Store, *, create: bool) -> tuple[Store, bool]:
+        """The store (and whether this campaign closes it); a path is checked first: not a
+        folder, a name the file system holds with SQLite's ``-journal`` beside it, and, unless
+        ``create``, an existing file.  Nothing is created when a check fails."""
         if isinstance(db, Store):
             return db, False
-        return Store(db), True
+        text = os.fspath(db)
+        if text != ":memory:":
+            shown = repr(text) if len(text) <= 80 else repr(text[:77] + "...")
+            p = Path(text)
+            if not text.strip():
+                raise InvalidInputError("db", "must be a file name, got an empty string")
+            try:
+                if p.is_dir():
+                    raise InvalidInputError("db", f"{shown} is a folder, not a campaign file")
+                if not create and not p.is_file():
+                    raise InvalidInputError(
+                        "db", f"no campaign file {shown}; create one with campaign init"
+                    )
+                parent = p.parent
+                max_name = os.pathconf(parent, "PC_NAME_MAX") if parent.is_dir() else 255
+            except OSError as exc:  # a name too long for the file system...
+                raise InvalidInputError("db", f"cannot use {shown}: {exc.strerror}") from None
+            if len(os.fsencode(p.name)) + len("-journal") > max_name:
+                raise InvalidInputError(
+                    "db",
+                    f"file name longer than {max_name - len('-journal')} bytes (SQLite keeps "
+                    "a -journal file beside it)",
+                )
+        try:
+            return Store(db), True
+        except InvalidInputError as exc:
+            if exc.field != "path":
+                raise
+            raise InvalidInputError("db", exc.problem) from None
 
     @classmethod
     def init(
@@ -97,13 +128,16 @@ class Campaign:
         if not isinstance(spec, CampaignSpec):
             spec = CampaignSpec.from_file(spec, batch_size=batch_size)
         elif batch_size is not None:
+            check_batch_size(batch_size)
             spec = CampaignSpec.from_mapping(spec.to_mapping() | {"batch_size": batch_size})
         if not isinstance(name, str) or not name.strip() or name != name.strip():
             raise InvalidInputError(
                 "name", f"a campaign needs a name without spaces around, got {name!r}"
             )
-        store, own = cls._open_store(db)
+        store, own = cls._open_store(db, create=True)
         try:
+            # the campaign is built (its optimizer from the rows) inside the transaction that
+            # stores it: anything refused on the way rolls back, and nothing is stored
             with store.transaction():
                 run = store.find_run(name)
                 if run is None:
@@ -120,7 +154,7 @@ class Campaign:
                             f"({', '.join(diff[:6])}{' ...' if len(diff) > 6 else ''})",
                         )
                     run_id = run.id
-            return cls(store, name, run_id, spec, own)
+                return cls(store, name, run_id, spec, own)
         except BaseException:
             if own:
                 store.close()
@@ -129,11 +163,7 @@ class Campaign:
     @classmethod
     def load(cls, name: str, *, db: str | os.PathLike[str] | Store = DEFAULT_DB) -> Campaign:
         """Open campaign ``name`` of a store (which must exist)."""
-        if not isinstance(db, Store) and str(db) != ":memory:" and not Path(db).is_file():
-            raise InvalidInputError(
-                "db", f"no campaign file {str(db)!r}; create one with campaign init"
-            )
-        store, own = cls._open_store(db)
+        store, own = cls._open_store(db, create=False)
         try:
             run = store.find_run(name)
             if run is None:
@@ -187,8 +217,8 @@ class Campaign:
         nothing is pending, the list is empty.  One transaction holding the write lock, so
         two suggests at once cannot make two batches.
         """
-        if more is not None and (isinstance(more, bool) or not isinstance(more, int) or more < 1):
-            raise InvalidInputError("more", f"must be an integer >= 1, got {more!r}")
+        if more is not None:
+            check_batch_size(more, "more")
         with self.journal.atomic() as j:
             pending = j.pending()
             if more is not None:

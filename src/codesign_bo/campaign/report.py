@@ -25,14 +25,17 @@ def write_report(campaign: Campaign, out: str | Path, design_id: int | None = No
     """Fig. 6 (convergence), Fig. 7 (the inner loop of ``design_id``, default the best
     design) and ``report.html`` in directory ``out``; returns the page's path."""
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InvalidInputError("out", f"{str(out)!r} exists and is not a directory")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InvalidInputError("out", f"cannot create {str(out)!r}: {exc.strerror}") from None
     spec = campaign.spec
     status = campaign.status()
+    if design_id is not None:
+        campaign.design(design_id)  # an unknown design is refused before anything is made
+    try:
+        if out.exists() and not out.is_dir():
+            raise InvalidInputError("out", f"{str(out)!r} exists and is not a directory")
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # a name too long, a read-only folder...
+        shown = str(out) if len(str(out)) <= 80 else str(out)[:77] + "..."
+        raise InvalidInputError("out", f"cannot create {shown!r}: {exc.strerror}") from None
     rows = campaign.history_rows()
     control = spec.control_space.parameters[0]
     made: list[str] = []

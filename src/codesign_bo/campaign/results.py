@@ -59,6 +59,8 @@ def read_results(path: str | Path, control_space: Space) -> list[ResultRow]:
         text = p.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise InvalidInputError("results", f"no such file {str(p)!r}") from None
+    except IsADirectoryError:
+        raise InvalidInputError("results", f"{str(p)!r} is a folder, not a CSV file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InvalidInputError("results", f"cannot read {str(p)!r}: {exc}") from None
     return parse_results(text, control_space, where=str(p))

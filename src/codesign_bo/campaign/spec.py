@@ -37,14 +37,30 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from ..bo.optimizer import FAILURE_POLICIES
+from ..bo.optimizer import FAILURE_POLICIES, MAX_BATCH_SIZE, BatchBayesianOptimizer
 from ..bo.stopping import ConvergenceRule
 from ..economics import CostParameters
 from ..errors import InvalidInputError
 from ..nested.windows import WindowSchedule
 from ..space import Parameter, Space
 
-__all__ = ["CampaignSpec", "printable"]
+__all__ = ["CampaignSpec", "check_batch_size", "printable"]
+
+
+def check_batch_size(value: Any, field: str = "batch_size") -> int:
+    """A batch size (or a count of extra designs): an integer from 1 to the optimizer's limit
+    :data:`~codesign_bo.bo.optimizer.MAX_BATCH_SIZE`.
+
+    >>> check_batch_size(100000)
+    Traceback (most recent call last):
+    ...
+    codesign_bo.errors.InvalidInputError: batch_size: 100000 is more than the limit of 256
+    """
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise InvalidInputError(field, f"must be an integer >= 1, got {value!r}")
+    if value > MAX_BATCH_SIZE:
+        raise InvalidInputError(field, f"{value} is more than the limit of {MAX_BATCH_SIZE}")
+    return int(value)
 
 
 def printable(text: str) -> str:
@@ -114,8 +130,8 @@ class CampaignSpec:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise InvalidInputError(where, f"not valid TOML: {exc}") from None
-        if batch_size is not None:
-            data["batch_size"] = batch_size
+        if batch_size is not None:  # --batch-size: refused under its own name
+            data["batch_size"] = check_batch_size(batch_size)
         return cls.from_mapping(data, where=where)
 
     @classmethod
@@ -135,9 +151,11 @@ class CampaignSpec:
                     raise err(f"{key}.{unknown[0]}", f"unknown key; known: {', '.join(allowed)}")
             return dict(value)
 
-        def integer(key: str, value: Any, lo: int) -> int:
+        def integer(key: str, value: Any, lo: int, hi: int | None = None) -> int:
             if isinstance(value, bool) or not isinstance(value, int) or value < lo:
                 raise err(key, f"must be an integer >= {lo}, got {value!r}")
+            if hi is not None and value > hi:
+                raise err(key, f"{value} is more than the limit of {hi}")
             return int(value)
 
         def number(key: str, value: Any) -> float:
@@ -195,8 +213,8 @@ class CampaignSpec:
                     kw[k] = integer(f"{key}.{k}", v, 0 if k == "min_iterations" else 1)
             return ConvergenceRule(**kw)
 
-        batch_size = integer("batch_size", data.get("batch_size", 1), 1)
-        n_initial = integer("n_initial", data.get("n_initial", 2), 1)
+        batch_size = integer("batch_size", data.get("batch_size", 1), 1, MAX_BATCH_SIZE)
+        n_initial = integer("n_initial", data.get("n_initial", 2), 1, MAX_BATCH_SIZE)
         seed = integer("seed", data.get("seed", 0), 0)
         plant_space, control_space = space("plant"), space("control")
         failures = data.get("failures", "exclude")
@@ -241,6 +259,12 @@ class CampaignSpec:
         n = spec.n_windows
         if n < 2:
             raise err("windows", f"only {n} window(s) fit in the experiment; the tuner needs 2")
+        # whatever else the outer optimizer refuses is refused here, before the campaign is
+        # stored (a stored campaign its optimizer refuses could never be opened again)
+        try:
+            BatchBayesianOptimizer(plant_space, **spec.optimizer_settings())
+        except InvalidInputError as exc:
+            raise err(exc.field, exc.problem) from None
         return spec
 
     # ------------------------------------------------------------------ views

@@ -46,14 +46,16 @@ def user_errors(flags: dict[str, str] | None = None) -> Iterator[None]:
     """Turn an :class:`InvalidInputError` into ``error: <field>: <problem>`` on stderr, exit 2.
 
     ``flags`` renames the API's field names to the command's options (``{"duration_s":
-    "--duration"}``; also the start of a dotted field, ``plant_design.area_h``).
+    "--duration"}``; also the start of a dotted field, ``plant_design.area_h``, but not of a
+    field located in a file, ``space.toml: batch_size``: a file's name is not an option).
     """
     try:
         yield
     except InvalidInputError as exc:
         field = exc.field
+        dotted = ": " not in field
         for name, flag in (flags or {}).items():
-            if field == name or field.startswith(name + ".") or field.startswith(name + "["):
+            if field == name or (dotted and field.startswith((name + ".", name + "["))):
                 field = flag
                 break
         typer.echo(f"error: {field}: {exc.problem}", err=True)

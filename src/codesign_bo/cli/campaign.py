@@ -15,7 +15,7 @@ from pathlib import Path
 import typer
 
 from . import app
-from ._common import interruptible, user_errors, write_atomically
+from ._common import check_output_file, interruptible, user_errors, write_atomically
 
 campaign_app = typer.Typer(
     name="campaign",
@@ -26,6 +26,17 @@ campaign_app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 app.add_typer(campaign_app, name="campaign")
+
+#: The API's field names as the options the user typed (``error: --db: ...``).
+FLAGS = {
+    "db": "--db",
+    "out": "--out",
+    "batch_size": "--batch-size",
+    "design": "--design",
+    "more": "--more",
+    "format": "--format",
+    "space": "--space",
+}
 
 _DB = typer.Option(
     Path("campaigns.sqlite"), "--db", help="The campaign file (several campaigns may share it)."
@@ -50,11 +61,7 @@ def init(
     """Create a campaign from a space file (an existing one with the same settings is kept)."""
     from ..campaign import Campaign
 
-    with user_errors():
-        if db.exists() and db.is_dir():
-            from ..errors import InvalidInputError
-
-            raise InvalidInputError("db", f"{str(db)!r} is a directory")
+    with user_errors(FLAGS):
         with Campaign.init(name, space, db=db, batch_size=batch_size) as c:
             s = c.spec
             typer.echo(
@@ -80,11 +87,9 @@ def suggest(
 
 
 def _suggest(name: str, out: Path | None, more: int | None, db: Path) -> None:
-    with user_errors():
-        if out is not None and out.is_dir():
-            from ..errors import InvalidInputError
-
-            raise InvalidInputError("out", f"{str(out)!r} is a directory")
+    with user_errors(FLAGS):
+        if out is not None:
+            check_output_file(out, "--out")
         with _load(name, db) as c:
             designs = c.suggest(more=more)
             if not designs:
@@ -135,7 +140,7 @@ def tune(
             f"with: codesign-bo campaign tune {name} --design {design} --db {db}"
         )
 
-    with interruptible(saved), user_errors():
+    with interruptible(saved), user_errors(FLAGS):
         with _load(name, db) as c:
             c.design(design)
             pipe = PipeSession(sys.stdin.readline, write, complain)
@@ -181,7 +186,7 @@ def record(
     line = (
         f"a results file is recorded whole or not at all; see: codesign-bo campaign status {name}"
     )
-    with interruptible(line), user_errors():
+    with interruptible(line), user_errors(FLAGS):
         with _load(name, db) as c:
             ids = c.record_csv(results)
             st = c.status()
@@ -198,7 +203,7 @@ def retry(
     db: Path = _DB,
 ) -> None:
     """Put a failed design back as pending (its failed attempt is kept in the archive)."""
-    with user_errors():
+    with user_errors(FLAGS):
         with _load(name, db) as c:
             attempt = c.retry(design)
     typer.echo(f"design {design} is pending again (failed attempt {attempt + 1} archived)")
@@ -211,7 +216,7 @@ def status(
     db: Path = _DB,
 ) -> None:
     """Batches, pending designs, the best design and setting, Eq. 24, the spend so far."""
-    with user_errors():
+    with user_errors(FLAGS):
         with _load(name, db) as c:
             st = c.status()
     if as_json:
@@ -244,7 +249,7 @@ def report(
     db: Path = _DB,
 ) -> None:
     """Fig. 6 (convergence), Fig. 7 (one design's inner loop) and an HTML page."""
-    with user_errors():
+    with user_errors(FLAGS):
         with _load(name, db) as c:
             page = c.report(out, design)
     typer.echo(f"report: {page}")
@@ -260,11 +265,13 @@ def export(
     """Every design, result and window (CSV: one row per window; JSON: nested)."""
     from ..campaign.report import export_text
 
-    with user_errors():
+    with user_errors(FLAGS):
+        if out is not None:
+            check_output_file(out, "--out")
         with _load(name, db) as c:
             text = export_text(c, fmt)
-    if out is None:
-        sys.stdout.write(text)
-    else:
-        out.write_text(text)
-        typer.echo(f"exported to {out}", err=True)
+        if out is None:
+            sys.stdout.write(text)
+        else:
+            write_atomically(out, lambda tmp: tmp.write_text(text))
+            typer.echo(f"exported to {out}", err=True)
