@@ -288,12 +288,17 @@ def test_a_second_run_on_the_same_folder_is_refused_at_once(full_run, tmp_path):
             lock.read_text() if lock.exists() else ""
         ):
             time.sleep(0.05)
-        for extra in ([], ["--resume"]):
-            second = _run(out, *extra, timeout=60)
-            assert second.returncode == 2, second.stderr
-            err = second.stderr.strip()
-            assert err.startswith("error: --out: ") and f"process {first.pid} on " in err, err
-            assert len(err.splitlines()) == 1 and "Traceback" not in err
+        # the first run holds the lock; paused, it keeps holding it however fast it would finish
+        os.kill(first.pid, signal.SIGSTOP)
+        try:
+            for extra in ([], ["--resume"]):
+                second = _run(out, *extra, timeout=60)
+                assert second.returncode == 2, second.stderr
+                err = second.stderr.strip()
+                assert err.startswith("error: --out: ") and f"process {first.pid} on " in err, err
+                assert len(err.splitlines()) == 1 and "Traceback" not in err
+        finally:
+            os.kill(first.pid, signal.SIGCONT)
         _, err = first.communicate(timeout=300)  # the first is undisturbed
         assert first.returncode == 0, err[-3000:]
     finally:
