@@ -91,6 +91,31 @@ def test_cli_bad_input_is_one_line(tmp_path, args, field):
     assert proc.stderr.startswith(f"error: {field}:") and proc.stderr.count("\n") == 1
 
 
+@pytest.mark.parametrize(
+    ("args", "field", "problem"),
+    [
+        (["--out", ""], "--out", "must be a folder name"),
+        (["--out", "x" * 300], "--out", "File name too long"),
+        (["--seeds", "0-100000000"], "--seeds", "more than the limit of 10,000"),
+        (["--workers", "1000000"], "--workers", "more than this machine's limit"),
+        (["--batch-sizes", "1000"], "--batch-sizes", "more than the limit of 256"),
+        (["--batch-sizes", "1 3"], "--batch-sizes", "comma-separated positive integers"),
+    ],
+)
+def test_cli_refuses_before_writing_anything(tmp_path, monkeypatch, args, field, problem):
+    from typer.testing import CliRunner
+
+    from codesign_bo.cli import app
+
+    monkeypatch.chdir(tmp_path)
+    base = ["benchmark", "--quick", "--plant", "spring-mass", "--strategies", "random"]
+    result = CliRunner().invoke(app, [*base, *args])
+    assert result.exit_code == 2, result.output
+    line = result.output.strip()
+    assert line.startswith(f"error: {field}: ") and problem in line and "\n" not in line, line
+    assert list(tmp_path.iterdir()) == []  # no folder, store or lock file left behind
+
+
 def _run(strategy, b, seed, costs, total, regrets):
     trace = [
         {"usd": c, "regret": r, "experiments": i + 1}

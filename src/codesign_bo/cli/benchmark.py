@@ -22,8 +22,20 @@ DEFAULT_BATCH_SIZES = {
 }
 
 
+#: Most seeds one benchmark may name (each seed is a task per strategy and batch size).
+MAX_SEEDS = 10_000
+
+
 def parse_seeds(text: str) -> list[int]:
-    """``"0-19"``, ``"0,3,5"`` or ``"0-4,9"`` as a sorted list of distinct seeds."""
+    """``"0-19"``, ``"0,3,5"`` or ``"0-4,9"`` as a sorted list of distinct seeds.
+
+    >>> parse_seeds("0-2,7")
+    [0, 1, 2, 7]
+    >>> parse_seeds("0-100000000")
+    Traceback (most recent call last):
+    ...
+    codesign_bo.errors.InvalidInputError: --seeds: '0-100000000' names 100,000,001 seeds, more than the limit of 10,000
+    """
     from ..errors import InvalidInputError
 
     out: set[int] = set()
@@ -35,9 +47,17 @@ def parse_seeds(text: str) -> list[int]:
                 a, b = (int(x) for x in part.split("-", 1))
                 if b < a:
                     raise ValueError
+                if b - a + 1 + len(out) > MAX_SEEDS:
+                    raise InvalidInputError(
+                        "--seeds",
+                        f"{text!r} names {b - a + 1 + len(out):,} seeds, more than the limit "
+                        f"of {MAX_SEEDS:,}",
+                    )
                 out.update(range(a, b + 1))
             else:
                 out.add(int(part))
+    except InvalidInputError:
+        raise
     except ValueError:
         raise InvalidInputError(
             "--seeds", f"must be non-negative integers or ranges like 0-19, got {text!r}"
@@ -71,7 +91,7 @@ def benchmark(
     ),
     executor: str = typer.Option("process", "--executor", help="process, serial or dask."),
     address: str = typer.Option(None, "--address", help="Dask scheduler address HOST:PORT."),
-    out: Path = typer.Option(Path("benchmark"), "--out", help="Output directory (store, report)."),
+    out: str = typer.Option("benchmark", "--out", help="Output directory (store, report)."),
     resume: bool = typer.Option(
         False, "--resume", help="Keep the stored tasks; run the missing ones."
     ),
@@ -91,8 +111,11 @@ def benchmark(
     from ..benchmark.runner import STORE_NAME, check_out, load_results, run_benchmark
     from ..benchmark.tasks import Task
     from ..errors import InvalidInputError
+    from ..execution import MAX_WORKERS
     from ..locking import OutputLock
     from ..nested.strategies import STRATEGY_NAMES
+    from ..reproduce.pipeline import prepare_out
+    from .reproduce import _missing_folders, _parse_sizes, _remove_empty
 
     console = Console(stderr=True)
     with user_errors():
@@ -113,17 +136,12 @@ def benchmark(
             raise InvalidInputError("--address", "needs --executor dask")
         if executor == "serial" and workers not in (None, 1):
             raise InvalidInputError("--workers", "the serial executor has one worker")
-        sizes = None
-        if batch_sizes is not None:
-            from .reproduce import _parse_sizes
-
-            try:
-                sizes = _parse_sizes(batch_sizes)
-            except InvalidInputError:
-                raise InvalidInputError(
-                    "--batch-sizes",
-                    f"must be comma-separated positive integers, got {batch_sizes!r}",
-                ) from None
+        if workers is not None and workers > MAX_WORKERS:
+            raise InvalidInputError(
+                "--workers", f"{workers} is more than this machine's limit of {MAX_WORKERS}"
+            )
+        # "1 3" is refused (not read as 13); a size over the optimizer's limit names the limit
+        sizes = _parse_sizes(batch_sizes) if batch_sizes is not None else None
         seed_list = parse_seeds(seeds)
         if "doe-es" in names and doe_batch_size < 8:
             raise InvalidInputError(
@@ -138,11 +156,21 @@ def benchmark(
             for seed in seed_list
         ]
         command = "codesign-bo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-        check_out(out, plant, quick=quick, resume=resume)
+        # the folder is made (refusing '' and names the file system cannot hold), locked,
+        # and only then its store made or checked; a refused run removes what it created
+        created = _missing_folders(Path(out))
         try:
+            out = prepare_out(out)
             lock = OutputLock.folder(out, command=command).acquire()
         except InvalidInputError as exc:
+            _remove_empty(created)
             raise InvalidInputError("--out", exc.problem) from None
+        try:
+            check_out(out, plant, quick=quick, resume=resume)
+        except BaseException:
+            lock.release()
+            _remove_empty(created)
+            raise
     store = out / STORE_NAME
 
     def saved() -> str:
