@@ -386,6 +386,9 @@ class BatchBayesianOptimizer:
             # GPyTorch rounds tiny negative posterior variances (round-off at the data) up to
             # 1e-10 and says so; harmless here, and it would flood a campaign's console.
             warnings.filterwarnings("ignore", message="Negative variance values detected")
+            # the same for the jitter linear_operator adds to a near-singular joint posterior
+            # covariance (qLogNEI's and Thompson sampling's samples at nearby points)
+            warnings.filterwarnings("ignore", message="A not p.d., added jitter")
             threads = torch.get_num_threads()
             torch.set_num_threads(self.torch_threads)
             try:
