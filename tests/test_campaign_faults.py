@@ -219,7 +219,7 @@ def drive(db: str, lab: Lab, attempts: dict, rng: random.Random, tmp: Path) -> t
             check_books(db, lab, csv_ids)
         t = time.perf_counter()
         killed, code, lines = run_forked(argv, labf)
-        typical[kind] = max(0.02, 1.2 * (time.perf_counter() - t))
+        typical[kind] = max(0.02, time.perf_counter() - t)  # kills land before the end
         assert not killed
         if kind == "record" and code == 2:
             pass  # an earlier (killed) record had committed: the file is refused, unchanged
