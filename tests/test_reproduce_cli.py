@@ -230,13 +230,21 @@ def test_killed_at_a_random_point_leaves_no_process_and_resumes_exactly(
     out = tmp_path / "run"
     proc = _start(out)
     db = out / "runs.sqlite"
+    # the signal lands `delay` s after the `wait_for`-th finished evaluation, or earlier if
+    # the run is down to its last evaluation: however fast the machine, it is mid-run
+    last = _complete_count(reference / "runs.sqlite") - 1
     deadline = time.monotonic() + 240
     try:
         while (
-            _complete_count(db) < wait_for and proc.poll() is None and time.monotonic() < deadline
+            _complete_count(db) < min(wait_for, last)
+            and proc.poll() is None
+            and time.monotonic() < deadline
         ):
-            time.sleep(0.05)
-        time.sleep(delay)
+            time.sleep(0.01)
+        t_delay = time.monotonic() + delay
+        while time.monotonic() < t_delay and _complete_count(db) < last and proc.poll() is None:
+            time.sleep(0.01)
+        os.kill(proc.pid, signal.SIGSTOP)  # held where it is while the signal is aimed
         assert proc.poll() is None, "the run finished before it could be stopped"
         pids = _group_alive(proc.pid)
         t0 = time.monotonic()
@@ -244,6 +252,8 @@ def test_killed_at_a_random_point_leaves_no_process_and_resumes_exactly(
             os.killpg(proc.pid, getattr(signal, sig))  # Ctrl-C in a terminal
         else:
             proc.send_signal(getattr(signal, sig))
+        if sig != "SIGKILL":
+            os.kill(proc.pid, signal.SIGCONT)  # the signal is delivered as it resumes
         _, err = proc.communicate(timeout=30)
         stopped_in = time.monotonic() - t0
     finally:
