@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -159,3 +160,69 @@ def test_paired_comparisons_and_claim_verdicts():
     assert verdicts[(2, "local-penalization N=4 against N=1")] == "supported"
     assert verdicts[(4, "local-penalization N=4 against N=1")].startswith("not supported")
     assert verdicts[(1, "local-penalization N=1")] == "supported"
+
+
+BENCH_ARGS = ["benchmark", "--plant", "spring-mass", "--quick", "--strategies", "random",
+              "--seeds", "0-5", "--workers", "2"]  # fmt: skip
+
+
+def _runs(out):
+    rows = json.loads((out / "results.json").read_text())["runs"]
+    keep = ("strategy", "batch_size", "seed", "iterations", "experiments", "regret")
+    return sorted(tuple(r.get(k) for k in keep) for r in rows)
+
+
+@pytest.fixture(scope="module")
+def bench_reference(tmp_path_factory):
+    ref = tmp_path_factory.mktemp("bench-ref")
+    assert _cli(*BENCH_ARGS, "--out", str(ref)).returncode == 0
+    return ref
+
+
+@pytest.mark.parametrize(("sig", "after_tasks"), [("SIGKILL", 1), ("SIGTERM", 2), ("SIGINT", 3)])
+def test_benchmark_killed_leaves_no_process_and_resumes_exactly(
+    bench_reference, tmp_path, sig, after_tasks
+):
+    import signal
+    import sqlite3
+    import time
+
+    from _process_tools import group_pids, wait_gone
+
+    ref = bench_reference
+    out = tmp_path / "run"
+    proc = subprocess.Popen([*CLI, *BENCH_ARGS, "--out", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
+
+    def done() -> int:
+        try:
+            con = sqlite3.connect(f"file:{out / 'benchmark.sqlite'}?mode=ro", uri=True, timeout=1)
+            try:
+                return con.execute("SELECT COUNT(*) FROM runs").fetchone()[0] - 1  # less meta
+            finally:
+                con.close()
+        except sqlite3.Error:
+            return 0
+
+    deadline = time.monotonic() + 120
+    while done() < after_tasks and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    os.kill(proc.pid, signal.SIGSTOP)  # held mid-run while the signal is aimed
+    assert proc.poll() is None, "the benchmark finished before it could be stopped"
+    pids = group_pids(proc.pid)
+    if sig == "SIGINT":
+        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C in a terminal reaches the whole group
+    else:
+        proc.send_signal(getattr(signal, sig))
+    if sig != "SIGKILL":
+        os.kill(proc.pid, signal.SIGCONT)
+    _, err = proc.communicate(timeout=30)
+    assert wait_gone(pids, timeout=5.0) == [], "a process of the benchmark outlived it by 5 s"
+    if sig != "SIGKILL":
+        assert proc.returncode == 128 + getattr(signal, sig)
+        line = err.strip().splitlines()[-1]
+        assert line.startswith("interrupted (") and line.endswith("--resume"), line
+        assert "Traceback" not in err
+    resumed = _cli(*BENCH_ARGS, "--out", str(out), "--resume")
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert _runs(out) == _runs(ref)

@@ -439,3 +439,87 @@ def test_real_runs_print_one_line(tmp_path, args, message):
     assert done.stderr.strip() == done.stderr.strip().splitlines()[0]  # one line
     assert done.stderr.startswith(message), done.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+# --- benchmark and recommend ---------------------------------------------------------------
+
+
+@pytest.fixture
+def fake_benchmark():
+    """The benchmark's tasks replaced by a stub: the CLI's checks are what runs."""
+    calls = []
+
+    def fake_run(tasks, plant, out, **kw):
+        calls.append(list(tasks))
+        return [], {"total_s": 0.0}
+
+    with (
+        mock.patch("codesign_bo.benchmark.runner.run_benchmark", fake_run),
+        mock.patch("codesign_bo.benchmark.report.write_report", lambda *a, **k: None),
+    ):
+        yield calls
+
+
+@fuzz(120)
+@given(
+    strategies=_mostly("random", "", "annealing", "random,,doe-es", "RANDOM"),
+    batch_sizes=_mostly(None, "1 3", "", "0", "300", "1,1", "x"),
+    seeds=_mostly("0-1", "", "5-2", "-1", "0-100000000", "a", "0,,1"),
+    plant=_mostly("spring-mass", "moon", ""),
+    out=_mostly("out", "", " ", "x" * 300, "a-file", "."),
+    workers=_mostly(None, "0", "1000000", "x"),
+    executor=_mostly(None, "serial", "threads"),
+    address=_mostly(None, "bogus"),
+)
+def test_benchmark_options_fuzz(
+    fake_benchmark, strategies, batch_sizes, seeds, plant, out, workers, executor, address
+):
+    options = {
+        "--strategies": strategies,
+        "--batch-sizes": batch_sizes,
+        "--seeds": seeds,
+        "--plant": plant,
+        "--out": out,
+        "--workers": workers,
+        "--executor": executor,
+        "--address": address,
+    }
+    with _in_folder() as here:
+        (here / "a-file").write_text("not a folder")
+        args = ["benchmark", "--quick"]
+        for flag, value in options.items():
+            if value is not None:
+                args += [flag, value]
+        before = _snapshot(here)
+        n_calls = len(fake_benchmark)
+        result = runner.invoke(app, args)
+        _check(result, before, _snapshot(here))
+        if result.exit_code != 0:
+            assert len(fake_benchmark) == n_calls  # refused: no task was started
+        else:  # accepted: only valid input
+            assert len(fake_benchmark) == n_calls + 1
+            assert strategies in ("random", "random,,doe-es") and plant == "spring-mass"
+            assert seeds in ("0-1", "0,,1") and batch_sizes in (None, "1,1")
+            assert out not in ("", " ", "x" * 300, "a-file") and workers in (None,)
+            assert address is None
+
+
+@fuzz(40)
+@given(
+    results=st.sampled_from(["missing", "a-file", "empty-folder", "."]),
+    target=_mostly(None, "nan", "-1", "x", "inf"),
+    n_boot=_mostly(None, "5", "x", "-3"),
+)
+def test_recommend_options_fuzz(results, target, n_boot):
+    with _in_folder() as here:
+        (here / "a-file").write_text("not a folder")
+        (here / "empty-folder").mkdir()
+        args = ["recommend", "--results", results]
+        if target is not None:
+            args += ["--target-regret", target]
+        if n_boot is not None:
+            args += ["--n-boot", n_boot]
+        before = _snapshot(here)
+        result = runner.invoke(app, args)
+        assert result.exit_code != 0  # none of these folders holds a benchmark
+        _check(result, before, _snapshot(here))
