@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from codesign_bo import InvalidInputError, Space
-from codesign_bo.bo.optimizer import MAX_ABS_COST, BatchBayesianOptimizer
+from codesign_bo.bo.books import MAX_ABS_COST
+from codesign_bo.bo.optimizer import BatchBayesianOptimizer
 
 SPACE = Space({"x": (0.0, 1.0), "y": (-1.0, 1.0)})
 

@@ -56,6 +56,7 @@ from scipy.optimize import minimize
 
 from ..errors import InvalidInputError, StateError
 from ..space import Space
+from .books import Evaluation, OuterBooks
 from .stopping import ConvergenceRule, StopStatus
 
 __all__ = [
@@ -333,21 +334,6 @@ class Box:
 
 
 @dataclass
-class _Eval:
-    id: int
-    iteration: int
-    index: int
-    design: dict[str, float]
-    kind: str
-    status: str = "pending"
-    cost: float | None = None
-    reason: str = ""
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
-@dataclass
 class _Batch:
     iteration: int
     kind: str
@@ -360,7 +346,7 @@ class _Batch:
         return asdict(self)
 
 
-class GOptimalDesign:
+class GOptimalDesign(OuterBooks):
     """Outer optimizer of the baseline: G-optimal batches in a box shrunk by the fit quality.
 
     Same interface as :class:`~codesign_bo.bo.optimizer.BatchBayesianOptimizer` (``ask``,
@@ -406,54 +392,8 @@ class GOptimalDesign:
         self.levels = int(levels)
         self.gamma = float(gamma)
         self.min_box_fraction = float(min_box_fraction)
-        self._evals: list[_Eval] = []
+        self._evals: list[Evaluation] = []
         self._batches: list[_Batch] = []
-
-    # ---------------------------------------------------------------- views
-    @property
-    def iteration(self) -> int:
-        return len(self._batches)
-
-    @property
-    def history(self) -> list[dict[str, Any]]:
-        return [e.to_dict() for e in self._evals]
-
-    @property
-    def batches(self) -> list[dict[str, Any]]:
-        return [b.to_dict() for b in self._batches]
-
-    @property
-    def pending(self) -> list[dict[str, float]]:
-        return [dict(e.design) for e in self._evals if e.status == "pending"]
-
-    @property
-    def n_complete(self) -> int:
-        return sum(e.status == "complete" for e in self._evals)
-
-    @property
-    def best(self) -> tuple[dict[str, float], float]:
-        done = [e for e in self._evals if e.status == "complete"]
-        if not done:
-            raise StateError("no cost has been told yet, so there is no best design")
-        e = min(done, key=lambda e: (e.cost, e.id))
-        return dict(e.design), float(e.cost)  # type: ignore[arg-type]
-
-    def _finished(self) -> list[list[_Eval]]:
-        out = []
-        for it in range(self.iteration):
-            evs = [e for e in self._evals if e.iteration == it]
-            if any(e.status == "pending" for e in evs):
-                break
-            out.append(evs)
-        return out
-
-    def best_per_iteration(self) -> list[float]:
-        out, best = [], math.inf
-        for evs in self._finished():
-            best = min([best, *(float(e.cost) for e in evs if e.status == "complete")])
-            if math.isfinite(best):
-                out.append(best)
-        return out
 
     # ---------------------------------------------------------------- boxes
     def boxes(self) -> list[Box]:
@@ -461,7 +401,7 @@ class GOptimalDesign:
         sp = self.space
         box = Box(list((sp.lower + sp.upper) / 2), list((sp.upper - sp.lower) / 2))
         out = [box]
-        for evs in self._finished():
+        for evs in self._finished_evaluations():
             lo, hi = box.limits(sp)
             ok = [e for e in evs if e.status == "complete"]
             h = np.asarray(box.half_width)
@@ -491,7 +431,7 @@ class GOptimalDesign:
 
     def status(self) -> StopStatus:
         """Eq. 24 on the best cost, the box stop rule, and the budgets."""
-        finished = self._finished()
+        finished = self._finished_evaluations()
         seq = self.best_per_iteration()
         n_eval = sum(e.status != "pending" for e in self._evals)
         st = self.convergence.check(seq, n_evaluations=n_eval)
@@ -552,7 +492,7 @@ class GOptimalDesign:
             )
         )
         for k, d in enumerate(designs):
-            self._evals.append(_Eval(len(self._evals), it, k, dict(d), "g-optimal"))
+            self._evals.append(Evaluation(len(self._evals), it, k, dict(d), "g-optimal"))
         return [dict(d) for d in designs]
 
     def ask_on(
@@ -603,41 +543,6 @@ class GOptimalDesign:
         for m, r in zip(self._match(designs), reasons, strict=True):
             self._evals[m].status, self._evals[m].reason = "failed", str(r)
 
-    # ---------------------------------------------------------------- by id (the journal)
-    def assign_ids(self, ids: Sequence[int]) -> None:
-        """Give the evaluations of the last batch the ids a store gave them."""
-        last = [e for e in self._evals if e.iteration == self.iteration - 1]
-        if len(ids) != len(last):
-            raise InvalidInputError("ids", f"got {len(ids)} ids for a batch of {len(last)}")
-        taken = {e.id for e in self._evals if e.iteration != self.iteration - 1}
-        if len(set(ids)) != len(ids) or taken & set(ids):
-            raise InvalidInputError("ids", f"ids {list(ids)} are not distinct from the others")
-        for e, i in zip(last, ids, strict=True):
-            e.id = int(i)
-
-    def _by_id(self, ids: Sequence[int]) -> list[int]:
-        where = {e.id: i for i, e in enumerate(self._evals)}
-        out: list[int] = []
-        for j, id_ in enumerate(ids):
-            i = where.get(id_)
-            if i is None or self._evals[i].status != "pending" or i in out:
-                raise InvalidInputError(f"ids[{j}]", f"evaluation {id_!r} is not pending")
-            out.append(i)
-        return out
-
-    def tell_ids(self, ids: Sequence[int], costs: Sequence[float]) -> None:
-        """:meth:`tell` for evaluations named by id."""
-        vals = [float(c) for c in costs]
-        if len(vals) != len(ids) or not all(math.isfinite(c) for c in vals):
-            raise InvalidInputError("costs", "one finite cost per id is needed")
-        for i, c in zip(self._by_id(ids), vals, strict=True):
-            self._evals[i].status, self._evals[i].cost = "complete", c
-
-    def tell_failed_ids(self, ids: Sequence[int], reasons: Sequence[str]) -> None:
-        """:meth:`tell_failed` for evaluations named by id."""
-        for i, r in zip(self._by_id(ids), reasons, strict=True):
-            self._evals[i].status, self._evals[i].reason = "failed", str(r)
-
     # ---------------------------------------------------------------- persistence
     def settings(self) -> dict[str, Any]:
         return {
@@ -675,7 +580,7 @@ class GOptimalDesign:
 
     def _load(self, history, batches) -> GOptimalDesign:
         self._evals = [
-            _Eval(
+            Evaluation(
                 int(h.get("id", i)),
                 int(h["iteration"]),
                 int(h.get("index", 0)),

@@ -33,6 +33,7 @@ import numpy as np
 from .._lazy import lazy_module
 from ..errors import InvalidInputError, StateError
 from ..space import Space
+from .books import Evaluation, OuterBooks
 from .stopping import ConvergenceRule, StopStatus
 
 # torch, BoTorch and the GP modules load on the first batch that needs them: a process that
@@ -48,9 +49,6 @@ Kernel = str  # "se" or "matern52" (see surrogate.Kernel)
 
 __all__ = ["BatchBayesianOptimizer", "BatchRecord", "Evaluation"]
 
-#: The largest cost magnitude told (the GP and the Lipschitz estimate square costs: beyond
-#: about 1e154 they overflow; far below that, costs are surely in the wrong unit).
-MAX_ABS_COST = 1e100
 
 #: Two unit-cube points closer than this are the same design (used to match results to asks).
 MATCH_TOL = 1e-9
@@ -65,23 +63,6 @@ _ASK_LOCK = threading.RLock()
 
 #: The batch rules of :mod:`.batch` (``batch_rule=``); local penalization is the paper's.
 BATCH_RULE_NAMES = ("local-penalization", "qlognei", "thompson", "random")
-
-
-@dataclass
-class Evaluation:
-    """One asked design and what became of it."""
-
-    id: int
-    iteration: int
-    index: int
-    design: dict[str, float]
-    kind: str  # "initial", "space-filling", "penalized" or "external"
-    status: str = "pending"
-    cost: float | None = None
-    reason: str = ""
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
 
 
 @dataclass
@@ -143,7 +124,7 @@ def _seed_for(seed: int, iteration: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(iteration)]).generate_state(1)[0])
 
 
-class BatchBayesianOptimizer:
+class BatchBayesianOptimizer(OuterBooks):
     """Ask/tell batch Bayesian optimization with local penalization; minimizes a cost.
 
     Parameters
@@ -276,68 +257,6 @@ class BatchBayesianOptimizer:
         self._evals: list[Evaluation] = []
         self._batches: list[BatchRecord] = []
         self.model_ = None
-
-    # ------------------------------------------------------------------ state views
-    @property
-    def iteration(self) -> int:
-        """Number of batches asked so far."""
-        return len(self._batches)
-
-    @property
-    def history(self) -> list[dict[str, Any]]:
-        """Every evaluation (pending, complete or failed) as plain dicts, in ask order."""
-        return [e.to_dict() for e in self._evals]
-
-    @property
-    def batches(self) -> list[dict[str, Any]]:
-        """Every batch with the diagnostics that explain it (see :class:`BatchRecord`)."""
-        return [b.to_dict() for b in self._batches]
-
-    @property
-    def pending(self) -> list[dict[str, float]]:
-        """Designs asked but not yet told."""
-        return [dict(e.design) for e in self._evals if e.status == "pending"]
-
-    @property
-    def n_complete(self) -> int:
-        return sum(e.status == "complete" for e in self._evals)
-
-    @property
-    def best(self) -> tuple[dict[str, float], float]:
-        """The best (lowest-cost) design observed and its cost."""
-        done = [e for e in self._evals if e.status == "complete"]
-        if not done:
-            raise StateError("no cost has been told yet, so there is no best design")
-        e = min(done, key=lambda e: (e.cost, e.id))
-        return dict(e.design), float(e.cost)  # type: ignore[arg-type]
-
-    def _finished_iterations(self) -> list[list[float]]:
-        """The costs measured in each finished iteration, up to the first unfinished one.
-
-        An iteration is finished when none of its designs is pending; an iteration whose
-        evaluations all failed has an empty list.
-        """
-        out: list[list[float]] = []
-        for it in range(self.iteration):
-            evs = [e for e in self._evals if e.iteration == it]
-            if any(e.status == "pending" for e in evs):
-                break
-            out.append([float(e.cost) for e in evs if e.status == "complete"])  # type: ignore[arg-type]
-        return out
-
-    def best_per_iteration(self) -> list[float]:
-        """Best cost up to each finished iteration (the sequence Eq. 24 is applied to).
-
-        The list covers the finished iterations from the first one with a result up to the
-        first unfinished one.
-        """
-        out: list[float] = []
-        best = math.inf
-        for costs in self._finished_iterations():
-            best = min([best, *costs])
-            if math.isfinite(best):
-                out.append(best)
-        return out
 
     def status(self) -> StopStatus:
         """Apply the convergence rule (Eq. 24) and the budgets to the finished iterations.
@@ -631,82 +550,6 @@ class BatchBayesianOptimizer:
         matches = self._match(designs, "designs", allow_unasked=False)
         for m, r in zip(matches, reasons, strict=True):
             self._evals[m].status, self._evals[m].reason = "failed", str(r)  # type: ignore[index]
-
-    # ------------------------------------------------------------------ tell by id
-    def assign_ids(self, ids: Sequence[int]) -> None:
-        """Give the evaluations of the last batch asked the ids a store gave them.
-
-        After this, :meth:`tell_ids` and :meth:`tell_failed_ids` address them by those ids
-        (the journal of :mod:`codesign_bo.journal` keeps the optimizer and the store on one set
-        of ids, so no result is ever matched to a design by its coordinates).
-        """
-        last = [e for e in self._evals if e.iteration == self.iteration - 1]
-        if len(ids) != len(last):
-            raise InvalidInputError("ids", f"got {len(ids)} ids for a batch of {len(last)}")
-        taken = {e.id for e in self._evals if e.iteration != self.iteration - 1}
-        if len(set(ids)) != len(ids) or taken & set(ids):
-            raise InvalidInputError("ids", f"ids {list(ids)} are not distinct from the others")
-        for e, i in zip(last, ids, strict=True):
-            e.id = int(i)
-
-    def _by_id(self, ids: Sequence[int], field: str) -> list[int]:
-        """Positions of the pending evaluations with these ids (distinct), or an error."""
-        where = {e.id: i for i, e in enumerate(self._evals)}
-        out: list[int] = []
-        for j, id_ in enumerate(ids):
-            i = where.get(id_)
-            if i is None:
-                raise InvalidInputError(f"{field}[{j}]", f"no evaluation has id {id_!r}")
-            if self._evals[i].status != "pending" or i in out:
-                raise InvalidInputError(f"{field}[{j}]", f"evaluation {id_} was already told")
-            out.append(i)
-        return out
-
-    def tell_ids(self, ids: Sequence[int], costs: Sequence[float]) -> None:
-        """:meth:`tell` for evaluations named by id (see :meth:`assign_ids`)."""
-        costs_list = self._check_costs(ids, costs)
-        for i, c in zip(self._by_id(ids, "ids"), costs_list, strict=True):
-            self._evals[i].status, self._evals[i].cost = "complete", c
-
-    def tell_failed_ids(self, ids: Sequence[int], reasons: Sequence[str]) -> None:
-        """:meth:`tell_failed` for evaluations named by id (see :meth:`assign_ids`)."""
-        if len(reasons) != len(ids):
-            raise InvalidInputError("reasons", f"got {len(reasons)} reasons for {len(ids)} ids")
-        for i, r in zip(self._by_id(ids, "ids"), reasons, strict=True):
-            self._evals[i].status, self._evals[i].reason = "failed", str(r)
-
-    @staticmethod
-    def _check_costs(designs: Sequence[Any], costs: Sequence[float]) -> list[float]:
-        if isinstance(costs, str | bytes) or not hasattr(costs, "__len__"):
-            raise InvalidInputError("costs", f"expected a sequence of numbers, got {costs!r}")
-        costs_arr = (
-            list(np.asarray(costs, dtype=object).reshape(-1)) if np.ndim(costs) > 1 else list(costs)
-        )
-        if len(costs_arr) != len(designs):
-            raise InvalidInputError(
-                "costs", f"got {len(costs_arr)} costs for {len(designs)} designs"
-            )
-        out = []
-        for i, c in enumerate(costs_arr):
-            if isinstance(c, bool):
-                raise InvalidInputError(f"costs[{i}]", f"must be a number, got {c!r}")
-            try:
-                v = float(c)
-            except (TypeError, ValueError):
-                raise InvalidInputError(f"costs[{i}]", f"must be a number, got {c!r}") from None
-            if not math.isfinite(v):
-                raise InvalidInputError(
-                    f"costs[{i}]",
-                    f"must be finite, got {v!r} (report a failed evaluation with tell_failed)",
-                )
-            if abs(v) > MAX_ABS_COST:
-                raise InvalidInputError(
-                    f"costs[{i}]",
-                    f"{v!r} is beyond the limit of +-{MAX_ABS_COST:g} (rescale the cost; "
-                    "squares of such numbers overflow in the GP)",
-                )
-            out.append(v)
-        return out
 
     # ------------------------------------------------------------------ persistence
     def state_dict(self) -> dict[str, Any]:
