@@ -1,11 +1,18 @@
 """Speed-up of ``codesign-bo benchmark`` with 2 workers over 1 on the same tasks.
 
-Runs the same benchmark (default: BAT, --quick, local-penalization at batch sizes 1 and 3 and
-doe-es, seeds 0-3: 12 independent tasks) as fresh ``codesign-bo benchmark`` processes,
-alternating 1 and 2 workers, ``--repeat`` times each, into scratch folders; prints the wall
-times, the best of each, their ratio, and checks that both gave identical results.
+Runs the same benchmark (default: BAT, local-penalization at batch sizes 1 and 3 and doe-es,
+seeds 0-3: 12 independent tasks, at the paper's settings; ``--quick`` for the short ones) as
+fresh ``codesign-bo benchmark`` processes, alternating 1 and 2 workers, ``--repeat`` times
+each, into scratch folders; prints the wall times, the best of each, their ratio, the summed
+task times, and checks that both gave identical results.
 
-    python benchmarks/benchmark_speedup.py [--repeat 2] [--plant bat] [--seeds 0-3]
+    python benchmarks/benchmark_speedup.py [--repeat 1] [--quick] [--plant bat] [--seeds 0-3]
+
+The wall time includes what does not run in parallel: the CLI's start (imports), starting the
+workers (each imports torch and CasADi), and writing the report and figures at the end, some
+4 s in all.  With ``--quick`` the 12 tasks take about 8 s of work in all, so that fixed part
+caps the ratio near 1.5x; at the paper's settings (about 2 minutes of work) it is a few
+percent.
 
 Needs a quiet machine: on a 2-core machine any other load goes straight into the ratio.
 """
@@ -25,21 +32,25 @@ CLI = [sys.executable, "-c", "from codesign_bo.cli import main; main()"]
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--quick", action="store_true", help="the short settings of --quick")
     ap.add_argument("--plant", default="bat")
     ap.add_argument("--seeds", default="0-3")
     ap.add_argument("--strategies", default="local-penalization,doe-es")
     ap.add_argument("--batch-sizes", default="1,3")
     args = ap.parse_args()
     times: dict[int, list[float]] = {1: [], 2: []}
+    work: dict[int, list[float]] = {1: [], 2: []}  # the tasks' own wall times, summed
     runs: dict[int, list] = {}
     with tempfile.TemporaryDirectory(prefix="strategies-speedup-") as tmp:
         for rep in range(args.repeat):
             for w in (1, 2):
                 out = Path(tmp) / f"w{w}-{rep}"
-                cmd = [*CLI, "benchmark", "--plant", args.plant, "--quick", "--strategies",
+                cmd = [*CLI, "benchmark", "--plant", args.plant, "--strategies",
                        args.strategies, "--batch-sizes", args.batch_sizes, "--seeds", args.seeds,
                        "--workers", str(w), "--out", str(out)]  # fmt: skip
+                if args.quick:
+                    cmd.append("--quick")
                 t = time.perf_counter()
                 proc = subprocess.run(cmd, capture_output=True, text=True)
                 dt = time.perf_counter() - t
@@ -47,13 +58,22 @@ def main() -> None:
                     sys.exit(proc.stderr[-2000:])
                 times[w].append(dt)
                 res = json.loads((out / "results.json").read_text())["runs"]
+                work[w].append(sum(r["wall_time_s"] for r in res))
                 runs[w] = [
                     {k: v for k, v in r.items() if k not in ("wall_time_s", "worker_pid")}
                     for r in res
                 ]
-                print(f"workers {w}, repeat {rep}: {dt:.1f} s ({len(res)} tasks)", flush=True)
+                print(
+                    f"workers {w}, repeat {rep}: {dt:.1f} s ({len(res)} tasks, "
+                    f"{work[w][-1]:.1f} s of task time)",
+                    flush=True,
+                )
     b1, b2 = min(times[1]), min(times[2])
     print(f"best of {args.repeat}: 1 worker {b1:.1f} s, 2 workers {b2:.1f} s: {b1 / b2:.2f}x")
+    print(
+        f"outside the tasks (start, workers, report): {b1 - min(work[1]):.1f} s with 1 worker; "
+        f"task time with 2 workers / with 1: {min(work[2]) / min(work[1]):.2f}"
+    )
     print("identical results:", runs[1] == runs[2])
 
 

@@ -112,6 +112,7 @@ def main() -> None:
         # what any process that fits a GP pays before it starts: the engine's imports
         imports = [sys.executable, "-c", "import codesign_bo.bo.batch, codesign_bo.bo.acquisition"]
         import_s = min(timed(imports) for _ in range(3))
+        torch_s = min(timed([sys.executable, "-c", "import torch"]) for _ in range(3))
         suggest = []
         for i in range(args.repeats):
             db = Path(tmp) / f"run{i}.sqlite"
@@ -123,6 +124,7 @@ def main() -> None:
         lat = tune_latencies(db)
     result = {
         "python_start_s": python_start,
+        "torch_import_s": torch_s,
         "engine_imports_s": import_s,
         "suggest_30_recorded_s": {
             "median": statistics.median(suggest),
@@ -141,7 +143,8 @@ def main() -> None:
     print(
         f"suggest with 30 recorded designs (CLI start included): median "
         f"{result['suggest_30_recorded_s']['median']:.2f} s, max {max(suggest):.2f} s "
-        f"(python start {python_start:.2f} s, engine imports {import_s:.2f} s); tune: answer -> next setting median "
+        f"(python start {python_start:.2f} s, import torch {torch_s:.2f} s, engine imports "
+        f"{import_s:.2f} s); tune: answer -> next setting median "
         f"{statistics.median(lat) * 1e3:.0f} ms, max {max(lat) * 1e3:.0f} ms over {len(lat)} windows"
     )
 

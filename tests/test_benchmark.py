@@ -226,3 +226,26 @@ def test_benchmark_killed_leaves_no_process_and_resumes_exactly(
     resumed = _cli(*BENCH_ARGS, "--out", str(out), "--resume")
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert _runs(out) == _runs(ref)
+
+
+def test_tasks_are_started_largest_batches_first(tmp_path, monkeypatch):
+    """The pool gets the longest tasks (the largest batches) first, so it does not end waiting
+    on one long task started last; the stored results do not depend on the order."""
+    from codesign_bo.benchmark import runner
+
+    started = []
+
+    def fake_task(task, plant, quick):
+        started.append((task["strategy"], task["batch_size"], task["seed"]))
+        return {**task, "iterations": 1, "regret": 0.0, "wall_time_s": 0.0}
+
+    monkeypatch.setattr(runner, "run_task", fake_task)
+    tasks = [Task("local-penalization", b, s) for b in (1, 4, 3) for s in (1, 0)]
+    tasks.append(Task("doe-es", 9, 0))
+    with make_executor("serial") as one:
+        run_benchmark(tasks, "spring-mass", tmp_path, quick=True, executor=one)
+    assert started == [("doe-es", 9, 0)] + [
+        ("local-penalization", b, s) for b in (4, 3, 1) for s in (0, 1)
+    ]
+    _, rows = load_results(tmp_path)
+    assert [(r["strategy"], r["batch_size"], r["seed"]) for r in rows] == sorted(started)

@@ -9,7 +9,7 @@ The automated loop (:class:`~codesign_bo.nested.codesign.NestedCoDesign`) and a 
   matching coordinates; the store is written first, then the optimizer, so a refused result
   changes neither;
 * the optimizer and the store share one set of evaluation states (the store's ``running`` is
-  the optimizer's ``pending``), and :meth:`Journal.open` rebuilds the optimizer from the
+  the optimizer's ``pending``), and ``Journal(...)`` rebuilds the optimizer from the
   stored rows and batch diagnostics (never from a pickle), asking exactly what the original
   would have asked next.
 
@@ -17,12 +17,12 @@ The automated loop (:class:`~codesign_bo.nested.codesign.NestedCoDesign`) and a 
 >>> from codesign_bo.store import Store
 >>> store = Store.memory()
 >>> run = store.create_run("demo", {})
->>> journal = Journal.open(store, run, Space({"x": (0.0, 1.0)}), {"batch_size": 2, "seed": 0})
+>>> journal = Journal(store, run, Space({"x": (0.0, 1.0)}), {"batch_size": 2, "seed": 0})
 >>> first = journal.ask()                       # two Sobol designs, recorded as pending
 >>> [a.id for a in first], store.counts(run)["pending"]
 ([1, 2], 2)
 >>> journal.complete(first[0].id, 0.5); journal.fail(first[1].id, "crashed")
->>> again = Journal.open(store, run, Space({"x": (0.0, 1.0)}), {"batch_size": 2, "seed": 0})
+>>> again = Journal(store, run, Space({"x": (0.0, 1.0)}), {"batch_size": 2, "seed": 0})
 >>> again.optimizer.history == journal.optimizer.history   # rebuilt from the rows
 True
 """
@@ -85,7 +85,13 @@ def optimizer_rows(
 
 
 class Journal:
-    """One run's store rows and its outer optimizer, kept in step (see the module docstring)."""
+    """One run's store rows and its outer optimizer, kept in step (see the module docstring).
+
+    ``Journal(store, run_id, space, settings)`` opens a stored run, its optimizer rebuilt from
+    the rows (``settings`` are keyword arguments of ``optimizer_class``, by default
+    :class:`~codesign_bo.bo.optimizer.BatchBayesianOptimizer`; any outer optimizer with its
+    interface works, such as :class:`~codesign_bo.bo.doe.GOptimalDesign`).
+    """
 
     def __init__(
         self,
@@ -103,22 +109,6 @@ class Journal:
         self.settings = dict(settings)
         self.failure_cost = failure_cost
         self.optimizer: BatchBayesianOptimizer = self._rebuild()
-
-    @classmethod
-    def open(
-        cls,
-        store: Store,
-        run_id: int,
-        space: Space,
-        settings: Mapping[str, Any],
-        failure_cost: float | None = None,
-        optimizer_class: type = BatchBayesianOptimizer,
-    ) -> Journal:
-        """The journal of a stored run, its optimizer rebuilt from the rows (``settings`` are
-        keyword arguments of ``optimizer_class``, by default
-        :class:`~codesign_bo.bo.optimizer.BatchBayesianOptimizer`; any outer optimizer with its
-        interface works, such as :class:`~codesign_bo.bo.doe.GOptimalDesign`)."""
-        return cls(store, run_id, space, settings, failure_cost, optimizer_class)
 
     def _rebuild(self) -> BatchBayesianOptimizer:
         history, batches = optimizer_rows(self.store, self.run_id, self.failure_cost)

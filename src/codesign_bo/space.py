@@ -280,15 +280,13 @@ class Space:
 
     def sample(self, n: int, seed: int | None = None) -> list[dict[str, float]]:
         """``n`` scrambled-Sobol space-filling designs, reproducible for a given seed."""
-        from scipy.stats import qmc
-
         if int(n) != n or n < 0:
             raise InvalidInputError("n", f"must be a non-negative integer, got {n!r}")
         if n == 0:
             return []
-        from ._sobol import sobol_draw
+        from ._sobol import sobol_draw, sobol_engine
 
-        u = sobol_draw(qmc.Sobol(d=self.dim, scramble=True, seed=seed), int(n))
+        u = sobol_draw(sobol_engine(self.dim, seed), int(n))
         return list(self.from_unit(u))  # type: ignore[arg-type]
 
     # --- persistence -----------------------------------------------------------------

@@ -1,7 +1,7 @@
 """Run benchmark tasks on a process pool or a Dask cluster; keep every result in a store.
 
 Every (strategy, batch size, seed) is an independent task (:func:`~.tasks.run_task`), submitted
-at once to the executor of :func:`~codesign_bo.execution.make_executor`.  Each finished task is
+at once, largest batches first, to the executor of :func:`~codesign_bo.execution.make_executor`.  Each finished task is
 written to ``DIR/benchmark.sqlite`` (:class:`~codesign_bo.store.Store`: one run per task, named
 ``strategy/bN/sS``, its config holding the task and its metrics) as soon as it ends, so an
 interrupted benchmark loses at most the tasks in flight and ``resume=True`` runs only the
@@ -109,7 +109,10 @@ def run_benchmark(
             else executor
         )
         try:
-            futures = {pool.submit(run_task, t.to_dict(), plant, quick): t for t in todo}
+            # largest batches first: they build the most designs and take the longest, so
+            # the pool does not end waiting on one long task started last
+            order = sorted(todo, key=lambda t: (-t.batch_size, t))
+            futures = {pool.submit(run_task, t.to_dict(), plant, quick): t for t in order}
             remaining = set(futures)
             while remaining:
                 finished, remaining = wait(remaining, return_when=FIRST_COMPLETED)

@@ -21,7 +21,7 @@ from botorch.acquisition.analytic import (
     _scaled_improvement,
 )
 from botorch.models.model import Model
-from scipy.stats import norm
+from scipy.special import ndtr
 
 from .surrogate import GPPredictor, marginals
 
@@ -42,7 +42,8 @@ def expected_improvement(mu: np.ndarray, sigma: np.ndarray, best: float) -> np.n
     gap = mu - best
     with np.errstate(divide="ignore", invalid="ignore"):
         z = np.where(sigma > 0, gap / np.where(sigma > 0, sigma, 1.0), 0.0)
-        ei = gap * norm.cdf(z) + sigma * norm.pdf(z)
+        # Phi and phi as scipy.stats.norm computes them (scipy.stats costs 0.3 s to import)
+        ei = gap * ndtr(z) + sigma * np.exp(-0.5 * z**2) / np.sqrt(2.0 * np.pi)
     return np.where(sigma > 0, ei, np.maximum(gap, 0.0))
 
 

@@ -269,7 +269,9 @@ def problem_of(model: Any) -> MLLProblem | None:
     lik, cov, mean = model.likelihood, model.covar_module, model.mean_module
     if type(lik) is not GaussianLikelihood or type(lik.noise_covar) is not HomoskedasticNoise:
         return None
-    if type(mean) is not ConstantMean or type(cov) is not ScaleKernel:
+    from .surrogate import OutputScaleKernel
+
+    if type(mean) is not ConstantMean or type(cov) not in (ScaleKernel, OutputScaleKernel):
         return None
     base = cov.base_kernel
     if (

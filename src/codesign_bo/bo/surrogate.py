@@ -41,6 +41,7 @@ __all__ = [
     "GPPredictor",
     "Kernel",
     "NOISE_FREE_VARIANCE",
+    "OutputScaleKernel",
     "build_gp",
     "fit_gp",
     "gp_hyperparameters",
@@ -52,6 +53,37 @@ Kernel = Literal["se", "matern52"]
 
 #: Noise variance (in standardized outcome units) used when evaluations are declared noise-free.
 NOISE_FREE_VARIANCE = 1e-6
+
+
+class OutputScaleKernel(ScaleKernel):
+    """GPyTorch's ``ScaleKernel`` (the output scale ``s0^2`` of Eq. 5), its batch shape
+    broadcast in Python.
+
+    GPyTorch computes a composite kernel's batch shape with ``torch.broadcast_shapes``, whose
+    first call in a process imports ``torch.fx`` and SymPy (0.3 s): a third of what a
+    ``codesign-bo campaign suggest`` may take beyond torch's own import.  The shapes here are
+    plain sizes, so this broadcast is the same; everything else is ``ScaleKernel``'s.
+
+    >>> from gpytorch.kernels import RBFKernel
+    >>> OutputScaleKernel(RBFKernel(batch_shape=torch.Size([3, 1]))).batch_shape
+    torch.Size([3, 1])
+    """
+
+    @property
+    def batch_shape(self) -> torch.Size:
+        shapes = [tuple(self._batch_shape), tuple(self.base_kernel.batch_shape)]
+        width = max(len(s) for s in shapes)
+        out = []
+        for dims in zip(*[(1,) * (width - len(s)) + s for s in shapes], strict=True):
+            sizes = {d for d in dims if d != 1}
+            if len(sizes) > 1:
+                raise RuntimeError(f"shapes {shapes} cannot be broadcast")
+            out.append(sizes.pop() if sizes else 1)
+        return torch.Size(out)
+
+    @batch_shape.setter
+    def batch_shape(self, val: torch.Size) -> None:
+        self._batch_shape = val
 
 
 def build_gp(
@@ -75,7 +107,7 @@ def build_gp(
     X = X.to(torch.float64)
     Y = R.to(torch.float64).unsqueeze(-1)
     d = X.shape[-1]
-    covar = ScaleKernel(
+    covar = OutputScaleKernel(
         get_covar_module_with_dim_scaled_prior(ard_num_dims=d, use_rbf_kernel=kernel == "se")
     )
     likelihood = None
@@ -326,7 +358,7 @@ def _direct_kernel(covar: object):
     """
     from gpytorch.kernels import MaternKernel, RBFKernel
 
-    if type(covar) is not ScaleKernel:
+    if type(covar) not in (ScaleKernel, OutputScaleKernel):
         return None
     base = covar.base_kernel
     if type(base) not in (RBFKernel, MaternKernel) or base.active_dims is not None:

@@ -69,7 +69,7 @@ class Campaign:
     def __init__(self, store: Store, name: str, run_id: int, spec: CampaignSpec, own: bool):
         self.store, self.name, self.run_id, self.spec = store, name, run_id, spec
         self._own = own
-        self.journal = Journal.open(
+        self.journal = Journal(
             store, run_id, spec.plant_space, spec.optimizer_settings(), failure_cost=None
         )
 
@@ -414,18 +414,8 @@ class Campaign:
         designs = []
         for e in self.journal.evaluations():
             designs.append(
-                {
-                    "id": e.id,
-                    "iteration": e.iteration,
-                    "index": e.index,
-                    "design": e.design,
-                    "state": e.state.value,
-                    "cost": e.cost,
-                    "control_best": e.control_best,
-                    "failure_reason": e.failure_reason,
-                    "created_at": e.created_at,
-                    "started_at": e.started_at,
-                    "finished_at": e.finished_at,
+                e.summary("created_at", "started_at", "finished_at")
+                | {
                     "windows": [
                         {
                             "k": w.k,
@@ -463,16 +453,4 @@ class Campaign:
 
     def history_rows(self) -> list[dict[str, Any]]:
         """The evaluation rows in the form of ``CoDesignResult.history`` (for the figures)."""
-        return [
-            {
-                "id": e.id,
-                "iteration": e.iteration,
-                "index": e.index,
-                "design": e.design,
-                "state": e.state.value,
-                "cost": e.cost,
-                "control_best": e.control_best,
-                "failure_reason": e.failure_reason,
-            }
-            for e in self.journal.evaluations()
-        ]
+        return [e.summary() for e in self.journal.evaluations()]

@@ -232,9 +232,11 @@ def benchmark(
     finally:
         lock.release()
     errors = [r for r in results if "error" in r]
+    ran = sum(r.get("wall_time_s") or 0.0 for r in results)
+    busy = f" (task time {ran:.1f} s, {ran / times['total_s']:.2f}x the wall time)" if ran else ""
     console.print(
         f"benchmark: {len(results)} tasks run ({len(rows)} stored, {len(errors)} failed) in "
-        f"{times['total_s']:.1f} s; per task median {times['task_median_s'] or 0:.1f} s, "
+        f"{times['total_s']:.1f} s{busy}; per task median {times['task_median_s'] or 0:.1f} s, "
         f"max {times['task_max_s'] or 0:.1f} s; report: {out / 'report.html'}"
     )
     if errors:

@@ -419,7 +419,7 @@ class NestedCoDesign:
             else:
                 run_id = run.id
                 store.requeue_running(run_id)
-            journal = Journal.open(
+            journal = Journal(
                 store,
                 run_id,
                 self.outer_space,
@@ -526,20 +526,7 @@ class NestedCoDesign:
         evals = store.evaluations(run_id)
         done = [e for e in evals if e.state.value == "complete"]
         best = min(done, key=lambda e: (e.cost, e.id)) if done else None
-        history = [
-            {
-                "id": e.id,
-                "iteration": e.iteration,
-                "index": e.index,
-                "design": e.design,
-                "state": e.state.value,
-                "cost": e.cost,
-                "control_best": e.control_best,
-                "failure_reason": e.failure_reason,
-                "wall_time_s": e.wall_time_s,
-            }
-            for e in evals
-        ]
+        history = [e.summary("wall_time_s") for e in evals]
         return CoDesignResult(
             run_name=self.run_name,
             batch_size=self.batch_size,

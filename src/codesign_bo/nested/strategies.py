@@ -105,17 +105,7 @@ class Strategy:
 
     def make_optimizer(self, space: Space, settings: Mapping[str, Any]) -> Any:
         """A new outer optimizer over ``space``."""
-        cls = self.optimizer_class
-        try:
-            return cls(space, **self.optimizer_settings(settings))
-        except TypeError as exc:  # an engine without batch rules
-            if "batch_rule" in str(exc):
-                raise InvalidInputError(
-                    "strategy",
-                    f"{self.name!r} needs the engine's batch rule {self.batch_rule!r}, which "
-                    "this version of BatchBayesianOptimizer does not have",
-                ) from None
-            raise
+        return self.optimizer_class(space, **self.optimizer_settings(settings))
 
     # ------------------------------------------------------------ inner
     def tuner(

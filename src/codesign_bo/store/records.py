@@ -82,6 +82,14 @@ class EvaluationRecord:
     def finished(self) -> bool:
         return self.state.final
 
+    def summary(self, *extra: str) -> dict[str, Any]:
+        """The row of a result's history: ids, design, state, cost, best control, failure
+        reason, and any ``extra`` fields by name (for example ``"wall_time_s"``)."""
+        out = {k: getattr(self, k) for k in ("id", "iteration", "index", "design")}
+        out["state"] = self.state.value
+        keys = ("cost", "control_best", "failure_reason", *extra)
+        return out | {k: getattr(self, k) for k in keys}
+
 
 @dataclass(frozen=True)
 class Window:
