@@ -1,7 +1,8 @@
 """Speed of a lab campaign's two interactive steps (issue 8's targets).
 
 1. ``codesign-bo campaign suggest`` on a campaign with 30 recorded designs (the BAT space
-   file, batch size 4, costs from a closed-form bowl), timed as the user sees it: a fresh CLI
+   file, batch size 4, costs from a closed-form bowl, the designs beyond a stand-in
+   stability ridge recorded as failed), timed as the user sees it: a fresh CLI
    process, from its start to its exit (target: within 2 s).  Each repeat works on a fresh
    copy of the campaign file, so every one chooses a new penalized batch.
 2. ``codesign-bo campaign tune``: the time from the lab's answer to a window until the next
@@ -38,7 +39,15 @@ def bowl(design: dict[str, float]) -> float:
     )
 
 
-def build(db: Path, n_recorded: int = 30) -> None:
+def crashes(design: dict[str, float]) -> bool:
+    """A stand-in for the BAT's stability ridge: the centre of mass far aft never flies, so
+    the campaign has failed designs and ``suggest`` weights EI by the chance of flying, as on
+    the real rig (the space file's ``failures = "feasibility"``)."""
+    return design["x_cm_offset"] > 0.015
+
+
+def build(db: Path, n_recorded: int = 30) -> int:
+    """The campaign with ``n_recorded`` recorded designs; returns how many of them failed."""
     from codesign_bo.campaign import Campaign, CampaignSpec
 
     # batch size 4: 2 initial designs and 7 batches make 30, all recorded; the outer rule is
@@ -49,14 +58,22 @@ def build(db: Path, n_recorded: int = 30) -> None:
         "outer": spec["outer"] | {"min_iterations": 40, "max_iterations": 50},
         "inner": spec["inner"] | {"min_iterations": 40},  # the timed flight flies all 20 windows
     }
+    failed = 0
     with Campaign.init("bench", CampaignSpec.from_mapping(spec), db=db) as c:
         recorded = 0
         while recorded < n_recorded:
             batch = c.suggest()
-            rows = "id,cost\n" + "".join(f"{a.id},{bowl(a.design)!r}\n" for a in batch)
+            rows = "id,cost,status,reason\n" + "".join(
+                f"{a.id},,failed,rolled over\n"
+                if crashes(a.design)
+                else f"{a.id},{bowl(a.design)!r},ok,\n"
+                for a in batch
+            )
             path = db.with_suffix(".csv")
             path.write_text(rows)
             recorded += len(c.record_csv(path))
+            failed += sum(crashes(a.design) for a in batch)
+    return failed
 
 
 def timed(cmd: list[str], lines: int | None = None) -> float:
@@ -107,7 +124,7 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="campaign-bench-") as tmp:
         base = Path(tmp) / "base.sqlite"
-        build(base)
+        failed = build(base)
         python_start = min(timed([sys.executable, "-c", "pass"]) for _ in range(3))
         # what any process that fits a GP pays before it starts: the engine's imports
         imports = [sys.executable, "-c", "import codesign_bo.bo.batch, codesign_bo.bo.acquisition"]
@@ -123,6 +140,8 @@ def main() -> None:
         shutil.copy(base, db)
         lat = tune_latencies(db)
     result = {
+        "recorded_designs": 30,
+        "failed_designs": failed,
         "python_start_s": python_start,
         "torch_import_s": torch_s,
         "engine_imports_s": import_s,
@@ -141,7 +160,7 @@ def main() -> None:
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
     print(
-        f"suggest with 30 recorded designs (CLI start included): median "
+        f"suggest with 30 recorded designs ({failed} failed; CLI start included): median "
         f"{result['suggest_30_recorded_s']['median']:.2f} s, max {max(suggest):.2f} s "
         f"(python start {python_start:.2f} s, import torch {torch_s:.2f} s, engine imports "
         f"{import_s:.2f} s); tune: answer -> next setting median "

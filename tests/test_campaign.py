@@ -327,7 +327,7 @@ def test_a_refused_init_stores_nothing(tmp_path, monkeypatch):
     """Whatever the outer optimizer refuses is refused before the campaign is stored: by the
     spec's own check, and, if only building the campaign finds it, by rolling back."""
     import codesign_bo.bo.optimizer as optimizer
-    from codesign_bo.journal import Journal
+    from codesign_bo.campaign import core
 
     db = tmp_path / "c.sqlite"
     Campaign.init("kept", TOY, db=db).close()
@@ -348,7 +348,7 @@ def test_a_refused_init_stores_nothing(tmp_path, monkeypatch):
     def refuse(*args, **kwargs):
         raise InvalidInputError("batch_size", "refused by the optimizer")
 
-    monkeypatch.setattr(Journal, "open", refuse)
+    monkeypatch.setattr(core, "Journal", refuse)
     with pytest.raises(InvalidInputError, match="refused by the optimizer"):
         Campaign.init("new", TOY, db=db)
     monkeypatch.undo()

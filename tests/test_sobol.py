@@ -15,6 +15,9 @@ from scipy.stats import qmc
 from codesign_bo import _sobol
 from codesign_bo._sobol import ScrambledSobol, sobol_draw, sobol_engine
 
+# SciPy warns on draws that are not powers of two; the designs are taken that way on purpose
+pytestmark = pytest.mark.filterwarnings("ignore:The balance properties of Sobol")
+
 
 def _scipy(d: int, seed: int) -> qmc.Sobol:
     return qmc.Sobol(d=d, scramble=True, seed=seed)

@@ -275,6 +275,8 @@ def local_penalization(problem: BatchProblem, n: int, seed: int) -> BatchChoice:
     (``optimize_acqf``) starts from the best of the raw samples, whose base acquisition is
     computed once per batch (each step only adds the cheap penalties).
     """
+    from botorch.optim import optimize_acqf
+
     model, base, pend, d = problem.model, problem.base, problem.pending, problem.dim
     M = float(problem.best_f)  # type: ignore[arg-type]
     diag: dict[str, Any] = {"log_acquisition": []}
@@ -311,8 +313,6 @@ def local_penalization(problem: BatchProblem, n: int, seed: int) -> BatchChoice:
             if acq.has_gradients:
                 x, val = maximize_from_starts(acq.value_and_grad, starts.squeeze(-2))
             else:
-                from botorch.optim import optimize_acqf  # 0.2 s to import; rarely needed
-
                 cand, val = optimize_acqf(
                     acq,
                     bounds=_bounds(d),

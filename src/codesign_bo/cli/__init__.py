@@ -6,6 +6,11 @@ heavy imports (torch, casadi) happen inside the commands so ``--help`` stays fas
 
 from __future__ import annotations
 
+import atexit
+import os
+import sys
+import threading
+
 import typer
 
 from .. import __version__
@@ -48,5 +53,32 @@ from . import simulate as _simulate  # noqa: E402,F401
 
 
 def main() -> None:
-    """Entry point of the ``codesign-bo`` console script."""
-    app()
+    """Entry point of the ``codesign-bo`` console script.
+
+    The command runs as typer runs it.  When it has ended (its stores closed, its files
+    written and closed), the process exits without the interpreter's teardown, which with
+    torch loaded takes some 0.3 s: a seventh of a ``campaign suggest``.  The exit handlers
+    still run (pools, temporary folders, logging) and the output is flushed first.  Should a
+    thread other than daemons still run, or the command raise, Python's own exit is used.
+    """
+    try:
+        app()
+    except SystemExit as exc:
+        code = exc.code
+        if code is not None and not isinstance(code, int):
+            raise  # a message for sys.exit to print
+        _exit_now(code or 0)
+    _exit_now(0)
+
+
+def _exit_now(code: int) -> None:
+    others = [t for t in threading.enumerate() if t is not threading.main_thread()]
+    if any(t.is_alive() and not t.daemon for t in others):
+        raise SystemExit(code)
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe or stream: nothing more can be said
+            pass
+    os._exit(code)
