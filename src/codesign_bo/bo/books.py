@@ -6,21 +6,27 @@ books, so the nested loop and the journal (:mod:`codesign_bo.journal`) drive eit
 holds ``_evals`` (records with ``id``, ``iteration``, ``design``, ``status`` in pending,
 complete, failed, ``cost`` and ``reason``, and ``to_dict()``) and ``_batches`` (records with
 ``to_dict()``); this class gives them the views, the best-so-far sequence that Eq. 24 is
-applied to, and telling by id.
+applied to, telling by id, and their persistence (``state_dict``, ``from_state_dict``,
+``from_history``: each optimizer names its own ``settings()``).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass
-from typing import Any
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, fields
+from typing import Any, ClassVar
 
 import numpy as np
 
 from ..errors import InvalidInputError, StateError
+from ..space import Space
+from .stopping import ConvergenceRule
 
-__all__ = ["Evaluation", "MAX_ABS_COST", "OuterBooks"]
+__all__ = ["Evaluation", "MAX_ABS_COST", "OuterBooks", "STATUSES"]
+
+#: The states of an evaluation in the optimizer's books.
+STATUSES = ("pending", "complete", "failed")
 
 #: The largest cost magnitude told (the GP and the Lipschitz estimate square costs: beyond
 #: about 1e154 they overflow; far below that, costs are surely in the wrong unit).
@@ -45,10 +51,104 @@ class Evaluation:
 
 
 class OuterBooks:
-    """Views, Eq. 24's sequence and tell-by-id over ``self._evals`` and ``self._batches``."""
+    """Views, Eq. 24's sequence, tell-by-id and persistence over ``self._evals`` and
+    ``self._batches``."""
 
     _evals: list[Any]
     _batches: list[Any]
+    space: Space
+    convergence: ConvergenceRule
+    #: the dataclass of one batch record (its first fields: iteration, kind, designs)
+    _batch_record: ClassVar[type]
+    #: the kind of an evaluation whose stored row names none
+    _default_kind: ClassVar[str]
+
+    # ---------------------------------------------------------------- persistence
+    def settings(self) -> dict[str, Any]:
+        """The keyword arguments that rebuild this optimizer, besides its space and its
+        convergence rule."""
+        raise NotImplementedError
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to rebuild this optimizer: settings, evaluations and batches."""
+        return {
+            "space": self.space.to_json(),
+            "settings": {**self.settings(), "convergence": asdict(self.convergence)},
+            "history": self.history,
+            "batches": self.batches,
+        }
+
+    @classmethod
+    def from_state_dict(cls, state: Mapping[str, Any]) -> Any:
+        """Rebuild an optimizer from :meth:`state_dict` (any model is refitted on the next ask)."""
+        settings = dict(state["settings"])
+        conv = ConvergenceRule(**settings.pop("convergence"))
+        opt = cls(Space.from_json(state["space"]), convergence=conv, **settings)  # type: ignore[call-arg]
+        return opt._load(state["history"], state.get("batches"))
+
+    @classmethod
+    def from_history(
+        cls,
+        space: Space,
+        history: Sequence[Mapping[str, Any]],
+        batches: Sequence[Mapping[str, Any]] | None = None,
+        **settings: Any,
+    ) -> Any:
+        """Rebuild from stored evaluations (``history`` rows as produced by :attr:`history`).
+
+        With the same settings and seed, the rebuilt optimizer asks exactly what the original
+        would have asked next.
+        """
+        return cls(space, **settings)._load(history, batches)  # type: ignore[call-arg]
+
+    def _load(
+        self, history: Sequence[Mapping[str, Any]], batches: Sequence[Mapping[str, Any]] | None
+    ) -> Any:
+        evals = []
+        for i, h in enumerate(history):
+            status = h.get("status", "complete")
+            if status not in STATUSES:
+                raise InvalidInputError(
+                    f"history[{i}].status", f"must be one of {STATUSES}, got {status!r}"
+                )
+            cost = h.get("cost")
+            if status == "complete":
+                cost = self._check_costs([None], [cost])[0]
+            evals.append(
+                Evaluation(
+                    int(h.get("id", i)),
+                    int(h["iteration"]),
+                    int(h.get("index", 0)),
+                    self.space.validate(h["design"], field=f"history[{i}].design"),
+                    h.get("kind", self._default_kind),
+                    status,
+                    cost,
+                    h.get("reason", ""),
+                )
+            )
+        self._evals = evals
+        n_it = max((e.iteration for e in evals), default=-1) + 1
+        record = self._batch_record
+        if batches is not None:
+            # diagnostics written by another version may have other keys: keep the known ones
+            known = {f.name for f in fields(record)}
+            self._batches = [
+                record(**{k: v for k, v in dict(b).items() if k in known}) for b in batches
+            ]
+        else:
+            self._batches = [
+                record(
+                    it,
+                    next((e.kind for e in evals if e.iteration == it), self._default_kind),
+                    [e.design for e in evals if e.iteration == it],
+                )
+                for it in range(n_it)
+            ]
+        if len(self._batches) < n_it:
+            raise InvalidInputError(
+                "batches", f"history has {n_it} iterations but only {len(self._batches)} batches"
+            )
+        return self
 
     @property
     def iteration(self) -> int:

@@ -360,6 +360,9 @@ class GOptimalDesign(OuterBooks):
     grid; ``gamma`` the shrink rule; ``min_box_fraction`` the box stop rule.
     """
 
+    _batch_record = _Batch
+    _default_kind = "g-optimal"
+
     def __init__(
         self,
         space: Space,
@@ -552,55 +555,3 @@ class GOptimalDesign(OuterBooks):
             "gamma": self.gamma,
             "min_box_fraction": self.min_box_fraction,
         }
-
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "space": self.space.to_json(),
-            "settings": {**self.settings(), "convergence": asdict(self.convergence)},
-            "history": self.history,
-            "batches": self.batches,
-        }
-
-    @classmethod
-    def from_state_dict(cls, state: Mapping[str, Any]) -> GOptimalDesign:
-        settings = dict(state["settings"])
-        conv = ConvergenceRule(**settings.pop("convergence"))
-        opt = cls(Space.from_json(state["space"]), convergence=conv, **settings)
-        return opt._load(state["history"], state.get("batches"))
-
-    @classmethod
-    def from_history(
-        cls,
-        space: Space,
-        history: Sequence[Mapping[str, Any]],
-        batches: Sequence[Mapping[str, Any]] | None = None,
-        **settings: Any,
-    ) -> GOptimalDesign:
-        return cls(space, **settings)._load(history, batches)
-
-    def _load(self, history, batches) -> GOptimalDesign:
-        self._evals = [
-            Evaluation(
-                int(h.get("id", i)),
-                int(h["iteration"]),
-                int(h.get("index", 0)),
-                self.space.validate(h["design"]),
-                h.get("kind", "g-optimal"),
-                h.get("status", "complete"),
-                h.get("cost"),
-                h.get("reason", ""),
-            )
-            for i, h in enumerate(history)
-        ]
-        n_it = max((e.iteration for e in self._evals), default=-1) + 1
-        known = set(_Batch.__dataclass_fields__)
-        if batches:
-            self._batches = [
-                _Batch(**{k: v for k, v in dict(b).items() if k in known}) for b in batches
-            ]
-        else:
-            self._batches = [
-                _Batch(it, "g-optimal", [e.design for e in self._evals if e.iteration == it])
-                for it in range(n_it)
-            ]
-        return self

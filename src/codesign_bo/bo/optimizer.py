@@ -57,7 +57,6 @@ MATCH_TOL = 1e-9
 #: is chosen by its own acquisition search, so a larger batch is hours of selection.
 MAX_BATCH_SIZE = 256
 
-STATUSES = ("pending", "complete", "failed")
 FAILURE_POLICIES = ("exclude", "worst", "feasibility")
 _ASK_LOCK = threading.RLock()
 
@@ -190,6 +189,9 @@ class BatchBayesianOptimizer(OuterBooks):
     ...
     codesign_bo.errors.ParameterError: x: value 3.0 is above the upper bound 2.0
     """
+
+    _batch_record = BatchRecord
+    _default_kind = "penalized"
 
     def __init__(
         self,
@@ -552,93 +554,18 @@ class BatchBayesianOptimizer(OuterBooks):
             self._evals[m].status, self._evals[m].reason = "failed", str(r)  # type: ignore[index]
 
     # ------------------------------------------------------------------ persistence
-    def state_dict(self) -> dict[str, Any]:
-        """Everything needed to rebuild this optimizer: settings, evaluations and batches."""
+    def settings(self) -> dict[str, Any]:
+        """The keyword arguments that rebuild this optimizer (besides space and convergence)."""
         return {
-            "space": self.space.to_json(),
-            "settings": {
-                "batch_size": self.batch_size,
-                "seed": self.seed,
-                "n_initial": self.n_initial,
-                "kernel": self.kernel,
-                "noise_free": self.noise_free,
-                "num_restarts": self.num_restarts,
-                "raw_samples": self.raw_samples,
-                "min_distance": self.min_distance,
-                "failures": self.failures,
-                "torch_threads": self.torch_threads,
-                "batch_rule": self.batch_rule,
-                "convergence": asdict(self.convergence),
-            },
-            "history": self.history,
-            "batches": self.batches,
+            "batch_size": self.batch_size,
+            "seed": self.seed,
+            "n_initial": self.n_initial,
+            "kernel": self.kernel,
+            "noise_free": self.noise_free,
+            "num_restarts": self.num_restarts,
+            "raw_samples": self.raw_samples,
+            "min_distance": self.min_distance,
+            "failures": self.failures,
+            "torch_threads": self.torch_threads,
+            "batch_rule": self.batch_rule,
         }
-
-    @classmethod
-    def from_state_dict(cls, state: Mapping[str, Any]) -> BatchBayesianOptimizer:
-        """Rebuild an optimizer from :meth:`state_dict` (the GP is refitted on the next ask)."""
-        settings = dict(state["settings"])
-        conv = ConvergenceRule(**settings.pop("convergence"))
-        opt = cls(Space.from_json(state["space"]), convergence=conv, **settings)
-        return opt._load(state["history"], state["batches"])
-
-    @classmethod
-    def from_history(
-        cls,
-        space: Space,
-        history: Sequence[Mapping[str, Any]],
-        batches: Sequence[Mapping[str, Any]] | None = None,
-        **settings: Any,
-    ) -> BatchBayesianOptimizer:
-        """Rebuild from stored evaluations (``history`` rows as produced by :attr:`history`).
-
-        With the same settings and seed, the rebuilt optimizer asks exactly what the original
-        would have asked next.
-        """
-        return cls(space, **settings)._load(history, batches)
-
-    def _load(self, history, batches) -> BatchBayesianOptimizer:
-        evals = []
-        for i, h in enumerate(history):
-            status = h.get("status", "complete")
-            if status not in STATUSES:
-                raise InvalidInputError(
-                    f"history[{i}].status", f"must be one of {STATUSES}, got {status!r}"
-                )
-            cost = h.get("cost")
-            if status == "complete":
-                cost = self._check_costs([None], [cost])[0]
-            evals.append(
-                Evaluation(
-                    int(h.get("id", i)),
-                    int(h["iteration"]),
-                    int(h.get("index", 0)),
-                    self.space.validate(h["design"], field=f"history[{i}].design"),
-                    h.get("kind", "penalized"),
-                    status,
-                    cost,
-                    h.get("reason", ""),
-                )
-            )
-        self._evals = evals
-        n_it = max((e.iteration for e in evals), default=-1) + 1
-        if batches is not None:
-            # diagnostics written by another version may have other keys: keep the known ones
-            known = {f.name for f in fields(BatchRecord)}
-            self._batches = [
-                BatchRecord(**{k: v for k, v in dict(b).items() if k in known}) for b in batches
-            ]
-        else:
-            self._batches = [
-                BatchRecord(
-                    it,
-                    next((e.kind for e in evals if e.iteration == it), "penalized"),
-                    [e.design for e in evals if e.iteration == it],
-                )
-                for it in range(n_it)
-            ]
-        if len(self._batches) < n_it:
-            raise InvalidInputError(
-                "batches", f"history has {n_it} iterations but only {len(self._batches)} batches"
-            )
-        return self
