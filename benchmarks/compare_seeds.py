@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import statistics
 from pathlib import Path
+
+from scipy.stats import binomtest
 
 
 def main() -> None:
@@ -58,13 +59,9 @@ def _runs(paths: list[Path]) -> dict[tuple[int, int], dict]:
 
 
 def _sign_test(lower: int, higher: int) -> float:
-    """Two-sided sign test: the chance of a split at least this uneven if both are equally
-    likely (ties dropped)."""
-    n, k = lower + higher, min(lower, higher)
-    if n == 0:
-        return 1.0
-    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2**n
-    return min(1.0, 2 * tail)
+    """Two-sided sign test of ``lower`` against ``higher`` (ties dropped), as the benchmark
+    report computes it."""
+    return binomtest(lower, lower + higher).pvalue if lower + higher else 1.0
 
 
 if __name__ == "__main__":
