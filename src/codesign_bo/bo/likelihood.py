@@ -49,6 +49,7 @@ __all__ = [
     "FAST_FIT_MAX_N",
     "MLLProblem",
     "NotPositiveDefinite",
+    "blas_threads",
     "cached_problem",
     "fit_fast",
     "one_blas_thread",
@@ -78,18 +79,24 @@ _ROLES = {
 _CONTROLLER = None
 
 
+def blas_threads(n: int) -> Any:
+    """A context in which NumPy's and SciPy's BLAS use ``n`` threads (threadpoolctl; one
+    controller per process, since finding the libraries takes milliseconds)."""
+    global _CONTROLLER
+    if _CONTROLLER is None:
+        from threadpoolctl import ThreadpoolController
+
+        _CONTROLLER = ThreadpoolController()
+    return _CONTROLLER.limit(limits=n, user_api="blas")
+
+
 def one_blas_thread() -> Any:
     """A context in which NumPy's and SciPy's BLAS use one thread.
 
     The matrices here are tens of rows: threads only add synchronization, and on a loaded
     machine OpenBLAS's spinning threads made a fit ten times slower.
     """
-    global _CONTROLLER
-    if _CONTROLLER is None:
-        from threadpoolctl import ThreadpoolController
-
-        _CONTROLLER = ThreadpoolController()
-    return _CONTROLLER.limit(limits=1, user_api="blas")
+    return blas_threads(1)
 
 
 class NotPositiveDefinite(Exception):

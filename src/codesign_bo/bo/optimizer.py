@@ -44,6 +44,7 @@ _acq = lazy_module("codesign_bo.bo.acquisition")
 _feas = lazy_module("codesign_bo.bo.feasibility")
 _batch = lazy_module("codesign_bo.bo.batch")
 _pen = lazy_module("codesign_bo.bo.penalization")
+_lik = lazy_module("codesign_bo.bo.likelihood")
 
 Kernel = str  # "se" or "matern52" (see surrogate.Kernel)
 
@@ -104,19 +105,6 @@ def _remote_ask(
     opt = BatchBayesianOptimizer.from_state_dict(state)
     designs = opt.ask(n, pending)
     return designs, opt.batches[-1]
-
-
-_BLAS = None
-
-
-def _blas_threads(n: int) -> Any:
-    """A context in which NumPy's and SciPy's BLAS use ``n`` threads (threadpoolctl)."""
-    global _BLAS
-    if _BLAS is None:
-        from threadpoolctl import ThreadpoolController
-
-        _BLAS = ThreadpoolController()
-    return _BLAS.limit(limits=n, user_api="blas")
 
 
 def _seed_for(seed: int, iteration: int) -> int:
@@ -315,7 +303,7 @@ class BatchBayesianOptimizer(OuterBooks):
             try:
                 # SciPy's L-BFGS-B and LAPACK calls go through OpenBLAS, whose idle threads
                 # spin: on a loaded machine they made each tiny BLAS call milliseconds long
-                with _blas_threads(self.torch_threads):
+                with _lik.blas_threads(self.torch_threads):
                     return self._ask(n, extra)
             finally:
                 torch.set_num_threads(threads)
