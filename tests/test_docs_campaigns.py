@@ -138,3 +138,11 @@ def test_the_client_raises_when_the_tuner_ends_without_done(
     fly = _client()
     with pytest.raises(RuntimeError, match=f"design 1: {expected}$"):
         fly("doc", 1, lambda control, settle_s, perform_s: 1.0, db=str(tmp_path / "x.sqlite"))
+
+
+def test_the_simulator_example_runs(capsys):
+    (code,) = [b for b in BLOCKS if "simulator=FirstOrderToyPlant()" in b]
+    code = code.replace('"examples/campaign/toy-space.toml"', repr(str(TOY)))
+    exec(compile(code, "docs/campaigns.md", "exec"), {})
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) == 3 and "'designs': 6" in out[-1] and "'flights': 2" in out[-1]

@@ -30,7 +30,7 @@ True
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -109,7 +109,9 @@ class Journal:
     ``Journal(store, run_id, space, settings)`` opens a stored run, its optimizer rebuilt from
     the rows (``settings`` are keyword arguments of ``optimizer_class``, by default
     :class:`~codesign_bo.bo.optimizer.BatchBayesianOptimizer`; any outer optimizer with its
-    interface works, such as :class:`~codesign_bo.bo.doe.GOptimalDesign`).
+    interface works, such as :class:`~codesign_bo.bo.doe.GOptimalDesign`).  ``extra()``, when
+    given, adds settings read anew at every rebuild (a campaign's simulated rows, which grow
+    beside the run).
     """
 
     def __init__(
@@ -120,8 +122,10 @@ class Journal:
         settings: Mapping[str, Any],
         failure_cost: float | None = None,
         optimizer_class: type = BatchBayesianOptimizer,
+        extra: Callable[[], Mapping[str, Any]] | None = None,
     ) -> None:
         self.store = store
+        self.extra = extra
         self.optimizer_class = optimizer_class
         self.run_id = int(run_id)
         self.space = space
@@ -131,9 +135,8 @@ class Journal:
 
     def _rebuild(self) -> BatchBayesianOptimizer:
         history, batches = optimizer_rows(self.store, self.run_id, self.failure_cost, self.space)
-        return self.optimizer_class.from_history(
-            self.space, history, batches=batches, **self.settings
-        )
+        settings = self.settings | (dict(self.extra()) if self.extra is not None else {})
+        return self.optimizer_class.from_history(self.space, history, batches=batches, **settings)
 
     def reload(self) -> None:
         """Rebuild the optimizer from the store (after another process wrote to the run)."""

@@ -60,6 +60,15 @@ from .names import check_name, shown
 from .protocol import RecordingSession, ReplaySession, done_line
 from .report import write_report
 from .results import ResultRow, batch_csv, check_as_built, check_note, read_results
+from .simulator import (
+    books_of,
+    check_campaign_simulator,
+    flight_rows,
+    has_simulated,
+    simulated_export,
+    simulated_flight,
+    simulated_summary,
+)
 from .spec import CampaignSpec, check_batch_size, read_space_file
 from .status import CampaignStatus
 
@@ -97,15 +106,27 @@ def combine_flights(
 class Campaign:
     """One campaign in a store (see the module docstring); use :meth:`init` or :meth:`load`."""
 
-    def __init__(self, store: Store, name: str, run_id: int, spec: CampaignSpec, own: bool):
+    def __init__(
+        self,
+        store: Store,
+        name: str,
+        run_id: int,
+        spec: CampaignSpec,
+        own: bool,
+        simulator: Any = None,
+    ):
         self.store, self.name, self.run_id, self.spec = store, name, run_id, spec
         self._own = own
+        if simulator is not None:
+            check_campaign_simulator(simulator, spec)
+        self._simulator = simulator
         self.journal = Journal(
             store,
             run_id,
             spec.plant_space,
             spec.optimizer_settings(),
             failure_cost=spec.failure_cost,
+            extra=self._simulated_settings,
         )
 
     # ------------------------------------------------------------------ open / close
@@ -159,11 +180,14 @@ class Campaign:
         *,
         db: str | os.PathLike[str] | Store = DEFAULT_DB,
         batch_size: int | None = None,
+        simulator: Any = None,
     ) -> Campaign:
         """Create campaign ``name`` from a space (a :class:`CampaignSpec` or a TOML path).
 
         Initializing an existing campaign with the same settings opens it; other settings
-        are refused, naming the keys that differ.
+        are refused, naming the keys that differ.  ``simulator``: a plant over the same
+        parameters used as the campaign's simulator (instead of the space file's
+        ``[simulator]`` table, which is built and checked here).
         """
         source: dict[str, Any] | None = None
         if not isinstance(spec, CampaignSpec):  # the file's text is kept, as written
@@ -177,6 +201,10 @@ class Campaign:
             check_batch_size(batch_size)
             spec = CampaignSpec.from_mapping(spec.to_mapping() | {"batch_size": batch_size})
         check_name(name)
+        if simulator is None and spec.simulator is not None:
+            simulator = spec.simulator.build()  # a mismatched simulator: refused before storing
+        if simulator is not None:
+            check_campaign_simulator(simulator, spec)
         store, own = cls._open_store(db, create=True)
         try:
             # the campaign is built (its optimizer from the rows) inside the transaction that
@@ -198,7 +226,7 @@ class Campaign:
                             f"({', '.join(diff[:6])}{' ...' if len(diff) > 6 else ''})",
                         )
                     run_id = run.id
-                return cls(store, name, run_id, spec, own)
+                return cls(store, name, run_id, spec, own, simulator)
         except BaseException:
             if own:
                 store.close()
@@ -211,12 +239,15 @@ class Campaign:
         *,
         db: str | os.PathLike[str] | Store = DEFAULT_DB,
         read_only: bool = False,
+        simulator: Any = None,
     ) -> Campaign:
         """Open campaign ``name`` of a store (which must exist).
 
         Unless ``read_only`` (the commands that only read: status, export, report, backup),
         the name must be a valid campaign name (:mod:`.names`) and the file not on a network
-        file system; a campaign stored under another name opens read-only.
+        file system; a campaign stored under another name opens read-only.  ``simulator``: a
+        plant used as the campaign's simulator (default: the space file's ``[simulator]``,
+        built when first needed).
         """
         if not read_only:
             check_name(name)
@@ -231,7 +262,7 @@ class Campaign:
                     f"no campaign {shown(name)} in {store.path!r}; campaigns there: "
                     f"{listed or 'none'}",
                 )
-            return cls(store, name, run.id, cls._stored_spec(name, run.config), own)
+            return cls(store, name, run.id, cls._stored_spec(name, run.config), own, simulator)
         except BaseException:
             if own:
                 store.close()
@@ -253,6 +284,122 @@ class Campaign:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    # ------------------------------------------------------------------ the simulator
+    @property
+    def simulator(self) -> Any:
+        """The campaign's simulator plant: the one given, else the space file's
+        ``[simulator]`` (built and checked when first asked for), else None."""
+        if self._simulator is None and self.spec.simulator is not None:
+            plant = self.spec.simulator.build()
+            check_campaign_simulator(plant, self.spec)
+            self._simulator = plant
+        return self._simulator
+
+    @property
+    def warm_start(self) -> bool:
+        """Whether rig flights start from a simulated flight of the design (with a simulator:
+        the ``[simulator]`` table's ``warm_start``, default true)."""
+        if self.spec.simulator is not None:
+            return self.spec.simulator.warm_start
+        return self._simulator is not None
+
+    @property
+    def source_model(self) -> str:
+        """The multi-source model of the outer and the warm-started inner GP."""
+        return "ar1" if self.spec.simulator is None else self.spec.simulator.model
+
+    def _simulated_settings(self) -> dict[str, Any]:
+        """The outer optimizer's simulator source (none without simulated data: a campaign
+        without a simulator is exactly as it always was)."""
+        if not has_simulated(self):
+            return {}
+        rows = books_of(self).rows()
+        return {"simulated": rows, "source_model": self.source_model} if rows else {}
+
+    def _need_simulator(self) -> Any:
+        plant = self.simulator
+        if plant is None:
+            raise InvalidInputError(
+                "simulator",
+                f"campaign {self.name!r} has no simulator: add a [simulator] table to its space "
+                'file (plant = "bat") or pass simulator= in Python',
+            )
+        return plant
+
+    def built_design(self, design_id: int) -> dict[str, float]:
+        """A prototype's design with its as-built values where recorded (flight 0)."""
+        e = self.design(design_id)
+        row0 = next((f for f in self.store.flights(design_id) if f["flight"] == 0), None)
+        built = dict(e.design)
+        if row0 is not None and row0["as_built"]:
+            built |= {k: float(v) for k, v in row0["as_built"].items()}
+        return built
+
+    def simulate(
+        self,
+        designs: int | None = None,
+        *,
+        workers: int | None = None,
+        executor: Any = None,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> dict[str, Any]:
+        """Simulated evaluations into the campaign file (``campaign simulate``): up to
+        ``designs`` simulated space-filling designs in all (default: the ``[simulator]``
+        table's ``designs``, 12) and a simulated flight of each pending prototype (for the
+        warm start), on ``executor`` or a pool of ``workers`` processes (default: in this
+        process).  Each result is committed as it arrives; run again after an interruption
+        to finish.  See :func:`~codesign_bo.campaign.simulator.run_simulations`.
+        """
+        from ..execution import make_executor
+        from .simulator import MAX_SIMULATED_DESIGNS, run_simulations
+
+        plant = self._need_simulator()
+        if designs is None:
+            designs = 12 if self.spec.simulator is None else self.spec.simulator.designs
+        if isinstance(designs, bool) or not isinstance(designs, int) or designs < 0:
+            raise InvalidInputError("designs", f"must be an integer >= 0, got {designs!r}")
+        if designs > MAX_SIMULATED_DESIGNS:
+            raise InvalidInputError(
+                "designs", f"{designs} is more than the limit of {MAX_SIMULATED_DESIGNS}"
+            )
+        if executor is not None:
+            return run_simulations(self, plant, designs, executor, progress)
+        kind = "serial" if workers in (None, 1) else "process"
+        with make_executor(kind, workers if kind == "process" else None) as ex:
+            return run_simulations(self, plant, designs, ex, progress)
+
+    def import_simulated(
+        self, path: str | os.PathLike[str], runs: Sequence[str] | None = None
+    ) -> dict[str, Any]:
+        """Import the simulated results of a ``reproduce`` or ``benchmark`` store
+        (``campaign simulate --from``; :func:`~codesign_bo.campaign.simulator.import_simulated`)."""
+        from .simulator import import_simulated
+
+        return import_simulated(self, path, runs)
+
+    def _warm_rows(self, e: EvaluationRecord) -> list[dict[str, Any]] | None:
+        """The simulated flight this prototype's rig flight starts from (run now, and
+        stored, if the campaign has a simulator and none is stored); None: no warm start."""
+        if not self.warm_start:
+            return None
+        built = self.built_design(e.id)
+        found = simulated_flight(self, e.id, built)
+        if found is None:
+            from ..nested.codesign import evaluate_design
+            from .simulator import _simulator_tuner, open_books
+
+            plant = self.simulator
+            if plant is None:
+                return None
+            out = evaluate_design(plant, built, _simulator_tuner(self, e.iteration, e.index))
+            books = open_books(self, plant)
+            with self.store.transaction():
+                if simulated_flight(self, e.id, built) is None:
+                    books.record_flight(e.id, {"design": built, **out})
+            found = simulated_flight(self, e.id, built)
+        rows = flight_rows(self, found) if found is not None else []
+        return rows or None
 
     # ------------------------------------------------------------------ designs
     def design(self, evaluation_id: int) -> EvaluationRecord:
@@ -431,6 +578,9 @@ class Campaign:
             return flight
 
         tuner = self.spec.inner_tuner(e.iteration, e.index)
+        warm = self._warm_rows(e)
+        if warm:
+            tuner = tuner.warm_started(warm, self.source_model)
         if seed_flight:  # a repeat flight explores with its own seed
             tuner.seed = int(
                 np.random.SeedSequence([tuner.seed, 2, seed_flight]).generate_state(1)[0] % 2**31
@@ -441,6 +591,9 @@ class Campaign:
             recorder.session.close()
         summary = {k: v for k, v in result.to_dict().items() if k not in ("windows", "series")}
         summary["replayed_windows"] = flight.replayed
+        if warm:  # how many windows the warm-started flight took
+            summary["warm_start"] = True
+            summary["windows_flown"] = len(result.windows)
         return result, summary
 
     def _tune(
@@ -686,6 +839,9 @@ class Campaign:
             "stop_reason": stop.reason,
             "spend_usd": spend,
         }
+        simulated = simulated_summary(self)
+        if simulated is not None:  # never prototypes, never priced
+            data["simulated"] = simulated
         return CampaignStatus(data, rows=[e.summary() for e in evals])
 
     def _estimate_keys(self, e: EvaluationRecord, flights: Mapping[int, int]) -> dict[str, Any]:
@@ -753,7 +909,7 @@ class Campaign:
                     "attempts": self.store.attempts(e.id),
                 }
             )
-        return {
+        out = {
             "campaign": self.name,
             "space": self.spec.to_mapping(),
             "batches": [
@@ -767,12 +923,18 @@ class Campaign:
             ],
             "designs": designs,
         }
+        if has_simulated(self):  # the simulator's evaluations, apart from the prototypes
+            out["simulated"] = simulated_export(self)
+        return out
 
     def backup(self, to: str | os.PathLike[str]) -> int:
         """A consistent copy of this campaign alone in file ``to``, taken while other
         processes may write (``campaign backup``; :meth:`~codesign_bo.store.Store.backup`).
-        Returns the copy's size in bytes."""
-        return self.store.backup(to, run=self.run_id)
+        Returns the copy's size in bytes.  Its simulated runs are copied with it."""
+        books = books_of(self)
+        sims = [self.store.find_run(n) for n in (books.phase_name, books.flights_name)]
+        runs = [self.run_id, *(r.id for r in sims if r is not None)]
+        return self.store.backup(to, run=runs if len(runs) > 1 else self.run_id)
 
     def report(self, out: str | os.PathLike[str], design_id: int | None = None) -> Path:
         """Fig. 6, Fig. 7 (of ``design_id``, default the best design) and ``report.html`` in

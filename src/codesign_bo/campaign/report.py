@@ -175,8 +175,20 @@ def _facts(campaign: CampaignView, status: Mapping[str, Any]) -> str:
         ("Batches", f"{status['batches']} (batch size {status['batch_size']})"),
         ("Spend so far", f"{usd(status['spend_usd'])} ({_spend_note(spec)})"),
         ("Best so far", best_html),
-        ("Next", nxt),
     )
+    sim = status.get("simulated")
+    if sim:
+        rows += (
+            (
+                "Simulated",
+                f"{sim['designs']} designs"
+                + (f" ({sim['failed']} more did not fly)" if sim["failed"] else "")
+                + (f", {sim['imported']} imported" if sim["imported"] else "")
+                + f", {sim['flights']} prototype flights: {sim['wall_time_s']:.0f} s of "
+                "simulation, not prototypes and not priced",
+            ),
+        )
+    rows += (("Next", nxt),)
     return (
         '<table class="facts">'
         + "".join(f"<tr><th>{k}</th><td>{v}</td></tr>" for k, v in rows)

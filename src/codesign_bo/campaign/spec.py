@@ -34,12 +34,14 @@ from __future__ import annotations
 
 import tomllib
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ..bo.optimizer import MAX_BATCH_SIZE, BatchBayesianOptimizer
 from ..errors import InvalidInputError
-from ..settings import CoDesignSettings, printable
+from ..settings import CoDesignSettings, printable, setting
+from .simulator import SIMULATOR_KEYS, SimulatorSpec
 
 __all__ = ["CampaignSpec", "check_batch_size", "printable", "read_space_file"]
 
@@ -71,14 +73,24 @@ def read_space_file(path: str | Path) -> str:
         raise InvalidInputError("space", f"cannot read {str(p)!r}: {exc}") from None
 
 
+@dataclass(frozen=True)
 class CampaignSpec(CoDesignSettings):
     """Everything a campaign is made with; stored with it and compared on every use.
 
     The settings of :class:`~codesign_bo.settings.CoDesignSettings` (the same fields,
     defaults and checks), read from a space file, which must name the plant and control
     parameters and the windows' ``settle_s`` and ``perform_s``, and fit two windows in the
-    experiment (the inner loop's initial settings).
+    experiment (the inner loop's initial settings); and, optionally, the campaign's
+    simulator (the ``[simulator]`` table, :class:`~codesign_bo.campaign.simulator.SimulatorSpec`).
     """
+
+    simulator: SimulatorSpec | None = setting(
+        None,
+        "simulator",
+        SimulatorSpec.from_value,
+        dump=lambda v, s: None if v is None else v.to_mapping(),
+        keys=SIMULATOR_KEYS,
+    )
 
     # ------------------------------------------------------------------ reading
     @classmethod

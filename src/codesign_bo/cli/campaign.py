@@ -2,7 +2,8 @@
 
 ``init`` (space file), ``suggest`` (a batch as CSV), ``tune`` (one flight's inner loop as a
 JSON line protocol over stdin/stdout), ``refly`` (a complete design flown again),
-``record`` (results measured by hand), ``retry``, ``abandon``,
+``record`` (results measured by hand), ``retry``, ``abandon``, ``simulate`` (simulated
+evaluations from the campaign's simulator, or imported from another store),
 ``status``, ``report``, ``export`` and ``backup`` (a consistent copy while others write).  Every command is one or more SQLite transactions on
 the campaign file; a bad input is one ``error:`` line, exit 2, and changes nothing.
 """
@@ -48,6 +49,10 @@ FLAGS = {
     "as_built": "--as-built",
     "note": "--note",
     "reason": "--reason",
+    "designs": "--designs",
+    "workers": "--workers",
+    "from": "--from",
+    "runs": "--run",
 }
 
 #: What an interrupted command that only reads says.
@@ -328,6 +333,82 @@ def abandon(
     )
 
 
+@campaign_app.command("simulate")
+def simulate(
+    name: str = typer.Argument(..., help="The campaign's name."),
+    designs: int = typer.Option(
+        None,
+        "--designs",
+        parser=strict_int,
+        help="Simulated designs in all (default: the space file's simulator.designs, 12).",
+    ),
+    workers: int = typer.Option(
+        None, "--workers", parser=strict_int, help="Worker processes (default: this one)."
+    ),
+    source: Path = typer.Option(
+        None, "--from", help="Import instead: a reproduce or benchmark store (.sqlite)."
+    ),
+    runs: list[str] = typer.Option(
+        None, "--run", help="With --from: import only this run or task (repeatable)."
+    ),
+    db: Path = _DB,
+) -> None:
+    """Simulated evaluations into the campaign file: space-filling designs tuned in the
+    simulator and a simulated flight of each pending prototype (never prototypes, never
+    priced); suggest then uses both sources."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from ..campaign.names import shown
+
+    again = f"codesign-bo campaign simulate {name} --db {db}" + (
+        f" --designs {designs}" if designs is not None else ""
+    )
+    if source is not None:
+        line = "an import is recorded whole or not at all; nothing was imported"
+    else:
+        line = f"every finished simulation is saved; finish with: {again}"
+    with interruptible(line) as stop, user_errors(FLAGS):
+        if runs and source is None:
+            raise InvalidInputError("runs", "needs --from STORE")
+        if source is not None and (designs is not None or workers is not None):
+            raise InvalidInputError("from", "imports only; simulate with --designs in another call")
+        with _load(name, db) as c:
+            if source is not None:
+                r = c.import_simulated(source, runs or None)
+                typer.echo(
+                    f"campaign {shown(name)}: imported {r['imported']} simulated result(s)"
+                    + (f" and {r['failed']} failure(s)" if r["failed"] else "")
+                    + f" from {r['runs']} run(s) of {source}"
+                    + (f"; {r['outside']} outside the space left out" if r["outside"] else "")
+                    + (f"; {r['skipped_runs']} run(s) imported before" if r["skipped_runs"] else "")
+                )
+                return
+            c._need_simulator()  # before the progress bar
+            with Progress(
+                TextColumn("[bold]simulate"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                console=Console(stderr=True),
+            ) as bars:
+                bar = bars.add_task("simulations", total=None)
+                stop.on_interrupt(bars.stop)
+                r = c.simulate(
+                    designs,
+                    workers=workers,
+                    progress=lambda done, total: bars.update(bar, total=total, completed=done),
+                )
+    typer.echo(
+        f"campaign {shown(name)}: simulated {r['designs']} design(s) and {r['flights']} "
+        f"prototype flight(s) now"
+        + (f" ({r['failed']} did not fly in the simulator)" if r["failed"] else "")
+        + f"; {r['total_designs']} simulated designs and {r['total_flights']} flights in all, "
+        f"{r['wall_time_s']:.1f} s of simulation (not prototypes, not priced); next: "
+        f"codesign-bo campaign suggest {name}"
+    )
+
+
 @campaign_app.command("status")
 def status(
     name: str = typer.Argument(..., help="The campaign's name."),
@@ -374,6 +455,14 @@ def status(
             typer.echo(f"  as built: {design_text(plant, b['design'] | b['as_built'])}")
     typer.echo(f"stopped: {st['stop_reason']}" if st["stopped"] else "Eq. 24: not converged yet")
     typer.echo(f"spend so far (Eq. 50): ${st['spend_usd']:,.2f}")
+    sim = st.get("simulated")
+    if sim:
+        typer.echo(
+            f"simulated (not prototypes, not priced): {sim['designs']} designs"
+            + (f", {sim['failed']} that did not fly" if sim["failed"] else "")
+            + (f", {sim['imported']} imported" if sim["imported"] else "")
+            + f", {sim['flights']} prototype flights; {sim['wall_time_s']:.1f} s of simulation"
+        )
 
 
 @campaign_app.command("report")

@@ -40,7 +40,7 @@ from ..vocabulary import EvaluationState
 from .inner import inner_tuner
 from .lifecycle import check_stored_run, plant_settings, run_resources
 from .protocols import InnerTuner, OuterOptimizer, Plant
-from .simulation import SimulatorBooks
+from .simulation import SimulatorBooks, check_simulator
 from .strategies import Strategy, get_strategy
 from .windows import WindowSchedule
 
@@ -355,22 +355,7 @@ class NestedCoDesign:
 
     def _check_simulator(self, simulator: Any) -> None:
         """The simulator must be a plant over the same parameters as the rig."""
-        if not callable(getattr(simulator, "start", None)):
-            raise InvalidInputError(
-                "simulator", "must have a start(plant_design) method returning a session"
-            )
-        for name, mine in (
-            ("plant_space", self.plant_space),
-            ("control_space", self.control_space),
-        ):
-            theirs = getattr(simulator, name, None)
-            names = tuple(getattr(theirs, "names", ()))
-            if names != tuple(mine.names):
-                raise InvalidInputError(
-                    "simulator",
-                    f"its {name} has parameters {', '.join(names) or '(none)'}, "
-                    f"the plant's {', '.join(mine.names)}",
-                )
+        check_simulator(simulator, self.plant_space, self.control_space, whose="the plant's")
 
     def __getattr__(self, name: str) -> Any:
         """A setting by its name (``codesign.batch_size`` is ``codesign.settings.batch_size``)."""

@@ -39,6 +39,7 @@ from ..store.records import Window
 
 __all__ = [
     "SimulatorSettings",
+    "check_simulator",
     "evaluate_with_simulator",
     "simulated_designs",
     "window_rows",
@@ -74,6 +75,50 @@ class SimulatorSettings:
         for name in ("warm_start", "transfer"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidInputError(f"simulator.{name}", "must be True or False")
+
+
+def check_simulator(
+    simulator: Any,
+    plant_space: Space,
+    control_space: Space,
+    *,
+    whose: str = "the space's",
+    bounds: bool = False,
+) -> None:
+    """Refuse a simulator that is not a plant over the same parameters (names, in order)
+    as the rig's (``whose`` names them in the message); with ``bounds``, one whose
+    parameter ranges do not cover the rig's as well (a design it could not fly).
+
+    >>> from codesign_bo.plants.toy import FirstOrderToyPlant
+    >>> check_simulator(FirstOrderToyPlant(), Space({"a": (0, 1)}), Space({"u": (0, 1)}))
+    Traceback (most recent call last):
+    ...
+    codesign_bo.errors.InvalidInputError: simulator: its plant_space has parameters a, b, the space's a
+    """
+    if not callable(getattr(simulator, "start", None)):
+        raise InvalidInputError(
+            "simulator", "must have a start(plant_design) method returning a session"
+        )
+    for name, mine in (("plant_space", plant_space), ("control_space", control_space)):
+        theirs = getattr(simulator, name, None)
+        names = tuple(getattr(theirs, "names", ()))
+        if names != tuple(mine.names):
+            raise InvalidInputError(
+                "simulator",
+                f"its {name} has parameters {', '.join(names) or '(none)'}, "
+                f"{whose} {', '.join(mine.names)}",
+            )
+        if not bounds:
+            continue
+        for p in mine.parameters:
+            q = theirs[p.name]
+            tol = 1e-12 * max(1.0, abs(q.lower), abs(q.upper))
+            if p.lower < q.lower - tol or p.upper > q.upper + tol:
+                raise InvalidInputError(
+                    "simulator",
+                    f"{p.name} spans {p.lower:g} to {p.upper:g}, beyond the simulator's "
+                    f"{q.lower:g} to {q.upper:g}",
+                )
 
 
 def simulated_designs(space: Space, n: int, seed: int) -> list[dict[str, float]]:

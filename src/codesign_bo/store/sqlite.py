@@ -296,8 +296,11 @@ class Store:
         dest = Path(target)
         return dest.with_name(f".{dest.name}.{os.getpid()}.backup")
 
-    def backup(self, target: str | os.PathLike[str], run: int | str | None = None) -> int:
-        """Write a consistent copy of the store (or of one ``run`` only) to ``target``.
+    def backup(
+        self, target: str | os.PathLike[str], run: int | str | Sequence[int | str] | None = None
+    ) -> int:
+        """Write a consistent copy of the store (or of one ``run``, or several, only) to
+        ``target``.
 
         SQLite's online backup (:meth:`sqlite3.Connection.backup`) copies one snapshot of the
         file while other processes go on writing it (a tuner committing windows is not held
@@ -313,7 +316,12 @@ class Store:
         >>> [x.name for x in Store(d / "b.sqlite").runs()]
         ['keep']
         """
-        run_id = None if run is None else self._run_id(run)
+        if run is None:
+            keep_ids = None
+        elif isinstance(run, int | str):
+            keep_ids = [self._run_id(run)]
+        else:
+            keep_ids = [self._run_id(r) for r in run]
         dest = Path(target)
         if not self._memory and dest.exists() and os.path.samefile(dest, self.path):
             raise InvalidInputError("to", "is the store itself; give another file")
@@ -324,16 +332,19 @@ class Store:
                 with self._lock:
                     self.conn.backup(copy)
                 copy.execute("PRAGMA journal_mode = DELETE")  # one self-contained file
-                if run_id is not None:
-                    keep = (run_id,)
-                    evals = "SELECT id FROM evaluations WHERE run_id <> ?"
+                if keep_ids is not None:
+                    keep = tuple(keep_ids)
+                    marks = ", ".join("?" * len(keep))
+                    evals = f"SELECT id FROM evaluations WHERE run_id NOT IN ({marks})"
                     copy.execute("BEGIN IMMEDIATE")
-                    copy.execute(f"DELETE FROM windows WHERE evaluation_id IN ({evals})", keep)
-                    copy.execute(f"DELETE FROM attempts WHERE evaluation_id IN ({evals})", keep)
-                    copy.execute(f"DELETE FROM flights WHERE evaluation_id IN ({evals})", keep)
-                    copy.execute("DELETE FROM evaluations WHERE run_id <> ?", keep)
-                    copy.execute("DELETE FROM batches WHERE run_id <> ?", keep)
-                    copy.execute("DELETE FROM runs WHERE id <> ?", keep)
+                    for table in ("windows", "attempts", "flights"):
+                        copy.execute(f"DELETE FROM {table} WHERE evaluation_id IN ({evals})", keep)
+                    for table, col in (
+                        ("evaluations", "run_id"),
+                        ("batches", "run_id"),
+                        ("runs", "id"),
+                    ):
+                        copy.execute(f"DELETE FROM {table} WHERE {col} NOT IN ({marks})", keep)
                     copy.execute("COMMIT")
                     copy.execute("VACUUM")
                 check = copy.execute("PRAGMA integrity_check").fetchone()[0]

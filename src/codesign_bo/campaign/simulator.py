@@ -1,0 +1,635 @@
+"""A campaign's simulator: the ``[simulator]`` table, simulated evaluations, imports.
+
+A lab's calibrated simulator is a cheap second source of ``J`` (strategy ``sim-informed``,
+:mod:`codesign_bo.nested.simulation`).  In a campaign it is named by the space file's
+``[simulator]`` table (or given in Python: ``Campaign.init(..., simulator=plant)``):
+
+.. code-block:: toml
+
+    [simulator]
+    plant = "bat"               # a plant known to the project: bat, spring-mass or toy
+    designs = 12                # simulated designs of `campaign simulate` (default 12)
+    model = "ar1"               # the multi-source model: ar1 (default) or prior-mean
+    warm_start = true           # each rig flight starts from a simulated flight (default)
+    [simulator.settings]        # the plant's own settings (keyword arguments)
+    theta_sp_start = 10.0
+
+``campaign simulate NAME`` tunes ``designs`` space-filling plant designs in the simulator (the
+inner loop flown there, deterministic) and simulates a flight of every pending prototype (its
+as-built values where recorded), each committed as it finishes; ``--from STORE`` imports the
+simulated results of a ``reproduce`` store (every finished evaluation) or a ``benchmark``
+store (each task's best design and cost).  Simulated evaluations live in the store runs
+``<campaign>/simulator`` (designs and imports) and ``<campaign>/simulator-flights`` (one per
+prototype flown warm), apart from the campaign's own run: they are marked as simulated in
+status, export and report, never priced (Eq. 46 to 50) and never counted as prototypes.
+``suggest`` then models the rig from both sources (the multi-source GP of
+:mod:`codesign_bo.bo.multisource`, on whose rig posterior the batch is penalized), and
+``tune`` starts each flight at the simulator's best setting for that design, the simulated
+``J(theta)`` as the inner GP's prior (:meth:`~codesign_bo.nested.inner.OnlineTuner.warm_started`).
+Without a simulator and without simulated data a campaign is exactly as before.
+
+>>> spec = SimulatorSpec.from_value({"plant": "toy", "settings": {"tau": 1.0}}, "simulator", None)
+>>> spec.designs, spec.model, spec.build().tau
+(12, 'ar1', 1.0)
+>>> SimulatorSpec.from_value({"plant": "cfd"}, "simulator", None)
+Traceback (most recent call last):
+...
+codesign_bo.errors.InvalidInputError: simulator.plant: must be one of bat, spring-mass, toy, got 'cfd'
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import math
+import os
+import sqlite3
+import tempfile
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import Executor, as_completed
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from ..errors import InvalidInputError
+from ..nested.simulation import (
+    SimulatorBooks,
+    check_simulator,
+    simulated_designs,
+    window_rows,
+)
+from ..settings import printable
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .core import Campaign
+
+__all__ = [
+    "SIMULATOR_KEYS",
+    "SIMULATOR_PLANTS",
+    "SimulatorSpec",
+    "import_simulated",
+    "run_simulations",
+    "simulated_flight",
+]
+
+#: The plants a space file's ``[simulator]`` table may name: module and class.
+SIMULATOR_PLANTS: dict[str, tuple[str, str]] = {
+    "bat": ("codesign_bo.plants.bat", "BATPlant"),
+    "spring-mass": ("codesign_bo.plants.spring_mass", "SpringMassPlant"),
+    "toy": ("codesign_bo.plants.toy", "FirstOrderToyPlant"),
+}
+
+#: The keys of the ``[simulator]`` table.
+SIMULATOR_KEYS = ("plant", "settings", "designs", "model", "warm_start")
+
+#: At most this many simulated designs (the multi-source GP is fitted on all of them).
+MAX_SIMULATED_DESIGNS = 1000
+
+
+@dataclass(frozen=True)
+class SimulatorSpec:
+    """The ``[simulator]`` table of a space file (see the module docstring)."""
+
+    plant: str
+    settings: tuple[tuple[str, Any], ...] = ()
+    designs: int = 12
+    model: str = "ar1"
+    warm_start: bool = True
+
+    @classmethod
+    def from_value(cls, value: Any, name: str, default: Any) -> SimulatorSpec | None:
+        """The checked table (``None`` or a :class:`SimulatorSpec` pass through); a mistake
+        names ``simulator.<key>``."""
+        if value is None or isinstance(value, SimulatorSpec):
+            return value
+        if not isinstance(value, Mapping):
+            raise InvalidInputError(name, f"must be a table, got {value!r}")
+        unknown = sorted(set(value) - set(SIMULATOR_KEYS))
+        if unknown:
+            raise InvalidInputError(
+                f"{name}.{printable(unknown[0])}",
+                f"unknown key; known: {', '.join(SIMULATOR_KEYS)}",
+            )
+        if "plant" not in value:
+            raise InvalidInputError(
+                f"{name}.plant", f"missing: one of {', '.join(SIMULATOR_PLANTS)}"
+            )
+        plant = value["plant"]
+        if plant not in SIMULATOR_PLANTS:
+            raise InvalidInputError(
+                f"{name}.plant", f"must be one of {', '.join(SIMULATOR_PLANTS)}, got {plant!r}"
+            )
+        settings = value.get("settings", {})
+        if not isinstance(settings, Mapping):
+            raise InvalidInputError(f"{name}.settings", f"must be a table, got {settings!r}")
+        designs = value.get("designs", 12)
+        if isinstance(designs, bool) or not isinstance(designs, int) or designs < 1:
+            raise InvalidInputError(f"{name}.designs", f"must be an integer >= 1, got {designs!r}")
+        if designs > MAX_SIMULATED_DESIGNS:
+            raise InvalidInputError(
+                f"{name}.designs", f"{designs} is more than the limit of {MAX_SIMULATED_DESIGNS}"
+            )
+        from ..bo.optimizer import SOURCE_MODEL_NAMES
+
+        model = value.get("model", "ar1")
+        if model not in SOURCE_MODEL_NAMES:
+            raise InvalidInputError(
+                f"{name}.model", f"must be one of {', '.join(SOURCE_MODEL_NAMES)}, got {model!r}"
+            )
+        warm = value.get("warm_start", True)
+        if not isinstance(warm, bool):
+            raise InvalidInputError(f"{name}.warm_start", f"must be true or false, got {warm!r}")
+        spec = cls(plant, tuple(sorted(settings.items())), designs, model, warm)
+        spec._check_settings(name)
+        return spec
+
+    def _check_settings(self, name: str) -> None:
+        """The plant's settings must be keyword arguments of its class."""
+        module, cls_name = SIMULATOR_PLANTS[self.plant]
+        cls = getattr(importlib.import_module(module), cls_name)
+        params = inspect.signature(cls).parameters
+        for key, _ in self.settings:
+            if key not in params or key == "self":
+                known = [p for p in params if p != "self"]
+                raise InvalidInputError(
+                    f"{name}.settings.{printable(key)}",
+                    f"{self.plant} has no such setting; known: {', '.join(known) or '(none)'}",
+                )
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The table as the space file holds it."""
+        out: dict[str, Any] = {"plant": self.plant}
+        if self.settings:
+            out["settings"] = dict(self.settings)
+        return out | {"designs": self.designs, "model": self.model, "warm_start": self.warm_start}
+
+    def build(self) -> Any:
+        """The simulator plant (its settings checked by the plant itself)."""
+        module, cls_name = SIMULATOR_PLANTS[self.plant]
+        cls = getattr(importlib.import_module(module), cls_name)
+        try:
+            return cls(**dict(self.settings))
+        except InvalidInputError as exc:
+            raise InvalidInputError(f"simulator.settings.{exc.field}", exc.problem) from None
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError("simulator.settings", str(exc)) from None
+
+
+def describe(plant: Any) -> dict[str, Any]:
+    """What a stored simulated run says about its simulator."""
+    from ..nested.lifecycle import plant_settings
+
+    return {
+        "plant": f"{type(plant).__module__}.{type(plant).__qualname__}",
+        "plant_settings": plant_settings(plant),
+    }
+
+
+def books_of(campaign: Campaign) -> SimulatorBooks:
+    """The campaign's simulated runs (which may not exist yet)."""
+    return SimulatorBooks(campaign.store, campaign.name)
+
+
+def has_simulated(campaign: Campaign) -> bool:
+    books = books_of(campaign)
+    return any(
+        campaign.store.find_run(n) is not None for n in (books.phase_name, books.flights_name)
+    )
+
+
+def _same(a: Mapping[str, float], b: Mapping[str, float]) -> bool:
+    return set(a) == set(b) and all(
+        math.isclose(float(a[k]), float(b[k]), rel_tol=1e-12, abs_tol=1e-15) for k in a
+    )
+
+
+def simulated_flight(campaign: Campaign, prototype_id: int, design: Mapping[str, float]) -> Any:
+    """The finished simulated flight of prototype ``prototype_id`` at ``design`` (its values
+    as built), or None."""
+    store = campaign.store
+    run = store.find_run(books_of(campaign).flights_name)
+    if run is None:
+        return None
+    mine = {
+        b.iteration for b in store.batches(run.id) if b.diagnostics.get("prototype") == prototype_id
+    }
+    found = [
+        e
+        for e in store.evaluations(run.id)
+        if e.iteration in mine and e.state.final and _same(e.design, design)
+    ]
+    return found[-1] if found else None
+
+
+def flight_rows(campaign: Campaign, evaluation: Any) -> list[dict[str, Any]]:
+    """A stored simulated flight's windows as the warm start's ``{"design", "cost"}`` rows."""
+    windows = [
+        {"control": w.control, "cost": w.cost, "success": w.success}
+        for w in campaign.store.windows(evaluation.id)
+    ]
+    return window_rows(windows)
+
+
+def _simulator_tuner(campaign: Campaign, iteration: int, index: int) -> Any:
+    """The inner loop flown in the simulator (deterministic: not noise-aware, no
+    confirmation window), with the campaign's seed."""
+    s = replace(campaign.spec, noise_aware=False, confirm_window=False)
+    return s.inner_tuner(iteration, index)
+
+
+def open_books(campaign: Campaign, plant: Any) -> SimulatorBooks:
+    """The campaign's simulated runs, created when new (one transaction)."""
+    with campaign.store.transaction():
+        return SimulatorBooks.open(
+            campaign.store, campaign.name, {"simulator": describe(plant)}, phase=True
+        )
+
+
+def run_simulations(
+    campaign: Campaign,
+    plant: Any,
+    designs: int,
+    executor: Executor,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """``campaign simulate``: bring the campaign to ``designs`` simulated space-filling designs
+    (the first ones again after an interruption; more are the Sobol sequence's next points)
+    and a simulated flight of every pending prototype without one (when ``warm_start``);
+    each result is committed as it arrives, so a kill loses at most the ones in flight.
+
+    Returns counts: ``designs`` (simulated now), ``flights`` (simulated now), ``failed``
+    (of those), and the totals ``total_designs`` and ``total_flights``.
+    """
+    from ..nested.codesign import evaluate_design
+
+    store, spec = campaign.store, campaign.spec
+    books = open_books(campaign, plant)
+    phase = store.find_run(books.phase_name).id
+    with store.transaction():
+        kinds = {b.iteration: b.diagnostics.get("kind") for b in store.batches(phase)}
+        mine = [e for e in store.evaluations(phase) if kinds.get(e.iteration) == "simulated"]
+        if designs > len(mine):
+            chosen = simulated_designs(spec.plant_space, designs, spec.seed)[len(mine) :]
+            it = store.next_iteration(phase)
+            store.add_batch(
+                phase,
+                it,
+                chosen,
+                diagnostics={"iteration": it, "kind": "simulated", "first": len(mine)},
+            )
+        store.requeue_running(phase)
+        kinds = {b.iteration: b.diagnostics for b in store.batches(phase)}
+        todo = [
+            e
+            for e in store.evaluations(phase, state=["pending"])
+            if kinds[e.iteration].get("kind") == "simulated"
+        ]
+    warm = campaign.warm_start
+    flights: list[tuple[int, dict[str, float], Any]] = []
+    if warm:
+        for e in campaign.journal.evaluations():
+            if e.state.final:
+                continue
+            built = campaign.built_design(e.id)
+            if simulated_flight(campaign, e.id, built) is None:
+                flights.append((e.id, built, _simulator_tuner(campaign, e.iteration, e.index)))
+    futures: dict[Any, tuple[str, Any]] = {}
+    for e in todo:
+        index = kinds[e.iteration].get("first", 0) + e.index
+        tuner = _simulator_tuner(campaign, 0, index)
+        futures[executor.submit(evaluate_design, plant, e.design, tuner)] = ("design", e)
+    for pid, built, tuner in flights:
+        futures[executor.submit(evaluate_design, plant, built, tuner)] = ("flight", (pid, built))
+    total, done, failed = len(futures), 0, 0
+    if progress is not None:
+        progress(0, total)
+    for fut in as_completed(futures):
+        kind, what = futures[fut]
+        out = fut.result()
+        failed += not out.get("success")
+        with store.transaction():
+            if kind == "design":
+                if store.get_evaluation(what.id).state.final:  # another simulate finished it
+                    continue
+                books.record_phase(what.id, out)
+            else:
+                pid, built = what
+                if simulated_flight(campaign, pid, built) is None:
+                    books.record_flight(pid, {"design": built, **out})
+        done += 1
+        if progress is not None:
+            progress(done, total)
+    summary = books.summary()
+    return {
+        "designs": len(todo),
+        "flights": len(flights),
+        "failed": failed,
+        "total_designs": summary["designs"],
+        "total_flights": summary["flights"],
+        "wall_time_s": summary["wall_time_s"],
+    }
+
+
+# ---------------------------------------------------------------------- imports
+def _windows_of(config: Mapping[str, Any]) -> tuple[float, float] | None:
+    sched = config.get("schedule")
+    if isinstance(sched, Mapping) and "settle_s" in sched and "perform_s" in sched:
+        return float(sched["settle_s"]), float(sched["perform_s"])
+    return None
+
+
+def _check_windows(campaign: Campaign, theirs: tuple[float, float] | None, what: str) -> None:
+    s = campaign.spec.schedule
+    if theirs is None:
+        raise InvalidInputError(
+            "from", f"{what} does not say its windows' settle and perform times"
+        )
+    if not (
+        math.isclose(theirs[0], s.settle_s, rel_tol=1e-9)
+        and math.isclose(theirs[1], s.perform_s, rel_tol=1e-9)
+    ):
+        raise InvalidInputError(
+            "from",
+            f"{what} flew windows of {theirs[0]:g} s settle and {theirs[1]:g} s performance, "
+            f"the campaign {s.settle_s:g} s and {s.perform_s:g} s: its costs are on another scale",
+        )
+
+
+def _candidates(
+    campaign: Campaign, source: Any, runs: Sequence[str] | None
+) -> tuple[list[tuple[str, list[dict[str, Any]]]], str]:
+    """The importable runs of store ``source`` with their rows ``{design, cost, control,
+    state, reason, id}``, and what kind of store it is."""
+    from ..space import Space
+
+    plant_names = tuple(campaign.spec.plant_space.names)
+    control_names = tuple(campaign.spec.control_space.names)
+    all_runs = source.runs()
+    meta = next((r for r in all_runs if r.name == "benchmark" and "problem" in r.config), None)
+    out: list[tuple[str, list[dict[str, Any]]]] = []
+    if meta is not None:  # a benchmark store: each task's best design and cost
+        _check_windows(campaign, _windows_of(meta.config["problem"]), "the benchmark")
+        for r in all_runs:
+            m = r.config.get("metrics")
+            if "task" not in r.config or not isinstance(m, Mapping):
+                continue
+            if runs is not None and r.name not in runs:
+                continue
+            design, control, cost = m.get("best_design"), m.get("best_control"), m.get("best_cost")
+            if not isinstance(design, Mapping) or tuple(design) != plant_names:
+                continue
+            if cost is None or not math.isfinite(float(cost)):
+                continue
+            ctrl = dict(control) if isinstance(control, Mapping) else None
+            if ctrl is not None and tuple(ctrl) != control_names:
+                ctrl = None
+            out.append(
+                (
+                    r.name,
+                    [
+                        {
+                            "design": dict(design),
+                            "cost": float(cost),
+                            "control": ctrl,
+                            "state": "complete",
+                            "reason": None,
+                            "id": None,
+                        }
+                    ],
+                )
+            )
+        return out, "benchmark"
+    for r in all_runs:  # a co-design store (reproduce, NestedCoDesign(store=...))
+        cfg = r.config
+        if "plant_space" not in cfg or cfg.get("kind") or cfg.get("source") == "simulator":
+            continue
+        if runs is not None and r.name not in runs:
+            continue
+        try:
+            ps = (
+                Space.from_json(cfg["plant_space"]) if isinstance(cfg["plant_space"], str) else None
+            )
+            cs = (
+                Space.from_json(cfg["control_space"])
+                if isinstance(cfg.get("control_space"), str)
+                else None
+            )
+        except InvalidInputError:
+            continue
+        if ps is None or tuple(ps.names) != plant_names:
+            continue
+        if cs is not None and tuple(cs.names) != control_names:
+            continue
+        _check_windows(campaign, _windows_of(cfg), f"run {r.name!r}")
+        rows = []
+        for e in source.evaluations(r.id):
+            if e.state.value == "complete" and e.cost is not None and math.isfinite(e.cost):
+                rows.append(
+                    {
+                        "design": dict(e.design),
+                        "cost": float(e.cost),
+                        "control": e.control_best,
+                        "state": "complete",
+                        "reason": None,
+                        "id": e.id,
+                    }
+                )
+            elif e.state.value == "failed":
+                rows.append(
+                    {
+                        "design": dict(e.design),
+                        "cost": None,
+                        "control": None,
+                        "state": "failed",
+                        "reason": e.failure_reason or "failed",
+                        "id": e.id,
+                    }
+                )
+        out.append((r.name, rows))
+    return out, "co-design"
+
+
+def import_simulated(
+    campaign: Campaign, path: str | os.PathLike[str], runs: Iterable[str] | None = None
+) -> dict[str, Any]:
+    """``campaign simulate NAME --from STORE [--run RUN ...]``: import the simulated results
+    of another store, in one transaction (all or nothing).
+
+    A ``reproduce`` store (or any store of :class:`~codesign_bo.nested.codesign.NestedCoDesign`
+    runs): every finished evaluation of each run over the campaign's plant and control
+    parameters; a ``benchmark`` store (which keeps each task's metrics, not its evaluations):
+    each task's best design and cost.  The source must have flown the campaign's windows (the
+    same settle and performance times: costs on one scale); designs outside the campaign's
+    bounds are left out and counted; a run imported before is not imported again.  Returns
+    ``runs`` (imported now), ``imported`` and ``failed`` (evaluations), ``outside`` (left out)
+    and ``skipped_runs`` (imported before).
+    """
+    from ..store import Store
+
+    p = Path(path)
+    if not p.is_file():
+        raise InvalidInputError("from", f"no such store {str(p)!r}")
+    wanted = None if runs is None else list(dict.fromkeys(runs))
+    with tempfile.TemporaryDirectory(prefix="codesign-bo-import-") as tmp:
+        # read from a snapshot: the source store is never written (not even its header)
+        copy = Path(tmp) / "source.sqlite"
+        try:
+            src = sqlite3.connect(f"{p.resolve().as_uri()}?mode=ro", uri=True, timeout=30)
+            try:
+                dst = sqlite3.connect(copy)
+                try:
+                    src.backup(dst)
+                finally:
+                    dst.close()
+            finally:
+                src.close()
+            source = Store(copy)
+        except (sqlite3.Error, InvalidInputError) as exc:
+            raise InvalidInputError(
+                "from", f"cannot read {str(p)!r} as a store: {getattr(exc, 'problem', exc)}"
+            ) from None
+        try:
+            found, kind = _candidates(campaign, source, wanted)
+        finally:
+            source.close()
+    if wanted is not None:
+        missing = [r for r in wanted if r not in {n for n, _ in found}]
+        if missing:
+            raise InvalidInputError(
+                "runs",
+                f"{missing[0]!r} is not an importable run of {str(p)!r} (over the "
+                "campaign's parameters)",
+            )
+    if not found:
+        raise InvalidInputError(
+            "from",
+            f"{str(p)!r} holds no {kind} run over the campaign's plant parameters "
+            f"({', '.join(campaign.spec.plant_space.names)})",
+        )
+    origin = str(p.resolve())
+    space = campaign.spec.plant_space
+    store = campaign.store
+    with store.transaction():
+        books = SimulatorBooks.open(
+            store, campaign.name, {"simulator": {"imported": True}}, phase=True
+        )
+        phase = store.find_run(books.phase_name).id
+        before = {
+            (b.diagnostics.get("from"), name)
+            for b in store.batches(phase)
+            if b.diagnostics.get("kind") == "imported"
+            for name in b.diagnostics.get("runs", [])
+        }
+        new = [(n, rows) for n, rows in found if (origin, n) not in before]
+        skipped = len(found) - len(new)
+        rows = [(n, r) for n, rs in new for r in rs]
+        inside = [(n, r) for n, r in rows if _inside(space, r["design"])]
+        outside = len(rows) - len(inside)
+        imported = failed = 0
+        if inside:
+            it = store.next_iteration(phase)
+            ids = store.add_batch(
+                phase,
+                it,
+                [r["design"] for _, r in inside],
+                diagnostics={
+                    "iteration": it,
+                    "kind": "imported",
+                    "from": origin,
+                    "store": kind,
+                    "runs": [n for n, _ in new],
+                },
+            )
+            for eid, (n, r) in zip(ids, inside, strict=True):
+                result = {
+                    "source": "simulator",
+                    "imported": {"from": origin, "run": n, "id": r["id"]},
+                }
+                store.mark_running(eid)
+                if r["state"] == "complete":
+                    store.complete(eid, r["cost"], control_best=r["control"], result=result)
+                    imported += 1
+                else:
+                    store.fail(eid, r["reason"], result=result)
+                    failed += 1
+    return {
+        "runs": len(new),
+        "imported": imported,
+        "failed": failed,
+        "outside": outside,
+        "skipped_runs": skipped,
+    }
+
+
+def _inside(space: Any, design: Mapping[str, float]) -> bool:
+    try:
+        d = {p.name: float(design[p.name]) for p in space.parameters}
+    except (KeyError, TypeError, ValueError):
+        return False
+    return all(
+        math.isfinite(d[p.name]) and p.lower <= d[p.name] <= p.upper for p in space.parameters
+    )
+
+
+def simulated_summary(campaign: Campaign) -> dict[str, Any] | None:
+    """Status's ``simulated``: counts of simulated designs (complete, failed), imported ones,
+    simulated flights and their compute time; None without any."""
+    if not has_simulated(campaign):
+        return None
+    store, books = campaign.store, books_of(campaign)
+    out = {"designs": 0, "failed": 0, "imported": 0, "flights": 0, "wall_time_s": 0.0}
+    phase = store.find_run(books.phase_name)
+    if phase is not None:
+        kinds = {b.iteration: b.diagnostics.get("kind") for b in store.batches(phase.id)}
+        for e in store.evaluations(phase.id):
+            if not e.state.final:
+                continue
+            if kinds.get(e.iteration) == "imported":
+                out["imported"] += 1
+            elif e.state.value == "complete":
+                out["designs"] += 1
+            else:
+                out["failed"] += 1
+            out["wall_time_s"] += e.wall_time_s or 0.0
+    flights = store.find_run(books.flights_name)
+    if flights is not None:
+        for e in store.evaluations(flights.id):
+            if e.state.final:
+                out["flights"] += 1
+                out["wall_time_s"] += e.wall_time_s or 0.0
+    return out
+
+
+def simulated_export(campaign: Campaign) -> list[dict[str, Any]]:
+    """Export's ``simulated``: every simulated evaluation, marked by its kind (``design``,
+    ``imported`` or ``flight`` of a prototype)."""
+    store, books = campaign.store, books_of(campaign)
+    out: list[dict[str, Any]] = []
+    for name in (books.phase_name, books.flights_name):
+        run = store.find_run(name)
+        if run is None:
+            continue
+        diags = {b.iteration: b.diagnostics for b in store.batches(run.id)}
+        for e in store.evaluations(run.id):
+            d = diags.get(e.iteration, {})
+            kind = {"imported": "imported", "simulated-flight": "flight"}.get(
+                d.get("kind"), "design"
+            )
+            out.append(
+                e.summary()
+                | {
+                    "kind": kind,
+                    "source": "simulator",
+                    "prototype": d.get("prototype"),
+                    "imported": (e.result or {}).get("imported")
+                    if isinstance(e.result, dict)
+                    else None,
+                    "windows": len(store.windows(e.id)),
+                }
+            )
+    return out
+
+
+def check_campaign_simulator(plant: Any, spec: Any) -> None:
+    """A simulator must be a plant over the campaign's parameters, covering its bounds."""
+    check_simulator(plant, spec.plant_space, spec.control_space, bounds=True)
