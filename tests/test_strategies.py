@@ -85,3 +85,27 @@ def test_softplus_of_a_very_negative_raw_hyperparameter_does_not_overflow():
         assert np.allclose(v, ref_v, rtol=1e-12, atol=0) and np.allclose(
             s, ref_s, rtol=1e-9, atol=0
         )
+
+
+def test_doe_settings_reach_the_g_optimal_loop_and_only_it():
+    from codesign_bo import Space
+    from codesign_bo.errors import InvalidInputError
+    from codesign_bo.journal import Journal
+    from codesign_bo.store import Store
+
+    space = Space({"a": (0.0, 1.0), "b": (0.0, 1.0)})
+    s = get_strategy("doe-es", doe={"gamma": 0.3, "levels": 7})
+    opt = s.make_optimizer(space, {"batch_size": 9, "seed": 0})
+    assert (opt.gamma, opt.levels) == (0.3, 7)
+    assert s.config()["doe"] == {"gamma": 0.3, "levels": 7}
+    assert "doe" not in get_strategy("doe-es").config()  # stored configs stay as they were
+    # a rebuilt optimizer (a resumed run) has them too
+    store = Store.memory()
+    run = store.create_run("r", {})
+    settings = s.optimizer_settings({"batch_size": 9, "seed": 0})
+    j = Journal(store, run, space, settings, optimizer_class=s.optimizer_class)
+    assert j.optimizer.gamma == 0.3
+    with pytest.raises(InvalidInputError, match="has no G-optimal outer loop"):
+        get_strategy("local-penalization", doe={"gamma": 0.3})
+    with pytest.raises(InvalidInputError, match="gamma: must be in"):
+        get_strategy("doe-es", doe={"gamma": 1.5}).make_optimizer(space, {"batch_size": 9})

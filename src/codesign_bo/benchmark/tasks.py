@@ -49,7 +49,9 @@ def run_task(task: Mapping[str, Any], plant: str, quick: bool) -> dict[str, Any]
         from ..nested.strategies import get_strategy
 
         problem = load_problem(plant, quick=quick)
-        strategy = get_strategy(task["strategy"], extremum_seeking=problem.extremum_seeking)
+        strategy = get_strategy(
+            task["strategy"], extremum_seeking=problem.extremum_seeking, doe=task.get("doe")
+        )
         simulator = problem.simulator() if strategy.simulator is not None else None
         if strategy.simulator is not None and simulator is None:
             raise InvalidInputError(

@@ -65,6 +65,8 @@ __all__ = ["SIM_STRATEGY_NAMES", "STRATEGIES", "STRATEGY_NAMES", "Strategy", "ge
 
 #: The strategies, in the order reports list them.
 STRATEGY_NAMES = ("local-penalization", "doe-es", "qlognei", "thompson", "joint-qlognei", "random")
+#: The settings of doe-es's outer loop a strategy may set (``get_strategy(..., doe=)``).
+DOE_SETTINGS = ("gamma", "levels", "min_box_fraction", "n_starts")
 #: The strategies that need a simulator beside the plant (the rig).
 SIM_STRATEGY_NAMES = ("sim-informed", "sim-transfer")
 
@@ -81,11 +83,19 @@ class Strategy:
     extremum_seeking: ExtremumSeekingSettings | None = None
     #: how the simulator is used (None: a lab-only strategy)
     simulator: SimulatorSettings | None = None
+    #: settings of the G-optimal outer loop other than its defaults (``doe-es``:
+    #: ``gamma``, ``levels``, ``min_box_fraction``, ``n_starts`` of
+    #: :class:`~codesign_bo.bo.doe.GOptimalDesign`), as sorted (name, value) pairs
+    doe: tuple[tuple[str, Any], ...] = ()
 
     def config(self) -> dict[str, Any]:
         out = asdict(self)
         if out["simulator"] is None:  # lab-only strategies' configs stay as they were
             del out["simulator"]
+        if not self.doe:
+            del out["doe"]
+        else:
+            out["doe"] = dict(self.doe)
         return out
 
     # ------------------------------------------------------------ spaces
@@ -120,6 +130,8 @@ class Strategy:
         out = dict(settings)
         if self.outer == "bo" and self.batch_rule != "local-penalization":
             out["batch_rule"] = self.batch_rule
+        if self.outer == "doe":
+            out.update(dict(self.doe))
         return out
 
     def make_optimizer(self, space: Space, settings: Mapping[str, Any]) -> Any:
@@ -186,9 +198,19 @@ def get_strategy(
     *,
     extremum_seeking: ExtremumSeekingSettings | None = None,
     simulator: SimulatorSettings | None = None,
+    doe: Mapping[str, Any] | None = None,
 ) -> Strategy:
     """The strategy called ``name`` (``extremum_seeking`` replaces doe-es's settings,
-    ``simulator`` the simulator settings of a strategy that uses one)."""
+    ``simulator`` the simulator settings of a strategy that uses one, ``doe`` settings of
+    doe-es's G-optimal outer loop: ``gamma``, ``levels``, ``min_box_fraction``, ``n_starts``).
+
+    >>> get_strategy("doe-es", doe={"gamma": 0.3}).optimizer_settings({"seed": 0})
+    {'seed': 0, 'gamma': 0.3}
+    >>> get_strategy("doe-es", doe={"shrink": 0.3})
+    Traceback (most recent call last):
+    ...
+    codesign_bo.errors.InvalidInputError: doe.shrink: unknown; known: gamma, levels, min_box_fraction, n_starts
+    """
     if isinstance(name, Strategy):
         s = name
     elif name in _STRATEGIES:
@@ -202,4 +224,11 @@ def get_strategy(
         s = replace(s, extremum_seeking=extremum_seeking)
     if simulator is not None and s.simulator is not None:
         s = replace(s, simulator=replace(simulator, transfer=s.simulator.transfer))
+    if doe:
+        if s.outer != "doe":
+            raise InvalidInputError("doe", f"{s.name!r} has no G-optimal outer loop")
+        for key in doe:
+            if key not in DOE_SETTINGS:
+                raise InvalidInputError(f"doe.{key}", f"unknown; known: {', '.join(DOE_SETTINGS)}")
+        s = replace(s, doe=tuple(sorted((dict(s.doe) | dict(doe)).items())))
     return s
