@@ -297,3 +297,71 @@ def test_nested_noise_aware_follows_the_plant_and_survives_a_resume(tmp_path):
         result.best_cost,
         result.best_cost_se,
     )
+
+
+# ---------------------------------------------------------------- far-worse windows
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from codesign_bo.bo.optimizer import OUTLIER_CAP, capped_costs  # noqa: E402
+from codesign_bo.nested.inner import MIN_WINDOWS_FOR_SE  # noqa: E402
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=0, max_size=40))
+def test_capping_only_lowers_the_far_worse_and_keeps_the_order(costs):
+    out = capped_costs(costs)
+    assert len(out) == len(costs)
+    assert all(o <= c for o, c in zip(out, costs, strict=True))
+    if len(costs) < 3:
+        assert out == costs
+        return
+    med = float(np.median(costs))
+    assert all(o == c for o, c in zip(out, costs, strict=True) if c <= med)  # the better half
+    for i in range(len(costs)):  # monotone: a worse cost never becomes a better one
+        for j in range(len(costs)):
+            if costs[i] <= costs[j]:
+                assert out[i] <= out[j]
+    assert max(out) == out[int(np.argmax(costs))]  # the worst stays the worst
+
+
+#: The windows of the flight behind bat-lab's runaway estimate (seed 21, mismatch none, design
+#: 28 of the noise-aware co-design): trim pitch (deg) and J; its four failed windows left out.
+FLIGHT_28 = [(0.82, 23.43), (4.89, 19.28), (4.62, 19.74), (4.4, 18.97), (3.99, 17.99),
+             (3.31, 19.36), (20.0, 423.36)]  # fmt: skip
+
+
+def test_a_far_worse_window_is_not_taken_for_noise():
+    """That flight's GP took the window of J = 423 for noise (a learned noise sd of 5.6 here,
+    67 with its failures): it reported J = 16.6 +- 3.4 here, 6.2 +- 38 in the run, below every
+    window flown.  Capped, the noise is the windows' scatter and the estimate stays with them."""
+    opt = BatchBayesianOptimizer(Space({"theta_sp": (0.0, 20.0)}), seed=0, noise_aware=True)
+    opt.tell([{"theta_sp": t} for t, _ in FLIGHT_28], [j for _, j in FLIGHT_28],
+             allow_unasked=True)  # fmt: skip
+    pb = opt.posterior_best()
+    normal = [j for _, j in FLIGHT_28 if j < 100]
+    assert min(normal) - 0.5 < pb.cost < max(normal)
+    assert pb.se < 0.5 and pb.noise_sd < 1.0
+    assert pb.design["theta_sp"] < 20.0
+
+
+def test_a_flight_too_short_to_estimate_its_noise_reports_no_standard_error():
+    rng = np.random.default_rng(7)
+    for n in (MIN_WINDOWS_FOR_SE - 1, MIN_WINDOWS_FOR_SE):
+        tuner = OnlineTuner(THETA, SCHEDULE, seed=0, noise_aware=True, max_windows=n)
+        res = tuner.run(NoisyWindows(10.0, rng))
+        assert (res.best_cost_se is None) == (n < MIN_WINDOWS_FOR_SE)
+
+
+def test_an_estimate_without_a_variance_gets_the_others_median_not_zero():
+    sd = {}
+    for v in (None, 0.0, 0.04):
+        opt = BatchBayesianOptimizer(Space({"x": (0.0, 1.0)}), seed=0, noise_aware=True)
+        xs = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]
+        costs = [16.0 + 40.0 * (x - 0.5) ** 2 for x in xs]
+        variances = [0.04] * 4 + [v] + [0.04] * 4
+        opt.tell([{"x": x} for x in xs], costs, variances=variances, allow_unasked=True)
+        sd[v] = opt.predict([{"x": 0.5}])[1][0]
+    assert sd[None] == pytest.approx(sd[0.04])  # as uncertain as the others' estimates
+    assert sd[0.0] < sd[None] / 2  # an exact value told as such stays exact
+    assert OUTLIER_CAP == 5.0

@@ -120,6 +120,33 @@ class BatchDiagnostics:
 #: without a variance, or with zero, is then as exact as a noise-free evaluation.
 _YVAR_FLOOR = 1e-6
 
+#: Noise-aware with a learned noise level: costs above ``median + OUTLIER_CAP * 1.4826 MAD``
+#: are capped there before the GP is fitted (see :func:`capped_costs`).
+OUTLIER_CAP = 5.0
+
+
+def capped_costs(costs: Sequence[float]) -> list[float]:
+    """Costs with the far-worse ones capped, for a GP that learns one noise level.
+
+    A homoscedastic GP takes a window far worse than the rest (on the BAT, a trim pitch at
+    which the turbine flies at a large zenith angle: J = 423 among windows of 18 to 23) for
+    noise: on ``bat-lab`` it learned a noise of 67 and reported J = 6.2 +- 38 at the chosen
+    setting, below every window flown.  Capping at ``median + OUTLIER_CAP * 1.4826 MAD`` (the
+    MAD at least 0.1 % of the median's size) keeps such a window the worst seen without
+    letting it set the noise; with fewer than 3 costs nothing is capped.
+
+    >>> capped_costs([18.0, 19.0, 19.5, 20.0, 423.0])
+    [18.0, 19.0, 19.5, 20.0, 23.2065]
+    """
+    c = [float(x) for x in costs]
+    if len(c) < 3:
+        return c
+    med = float(np.median(c))
+    mad = float(np.median([abs(x - med) for x in c]))
+    scale = max(1.4826 * mad, 1e-3 * max(abs(med), 1e-12))
+    cap = med + OUTLIER_CAP * scale
+    return [min(x, cap) for x in c]
+
 
 @dataclass(frozen=True)
 class PosteriorBest:
@@ -501,11 +528,19 @@ class BatchBayesianOptimizer(OuterBooks):
         if self.failures == "worst" or impute_failed:
             designs += [e.design for e in failed]
             costs += [max(costs)] * len(failed)
+        given_noise = self.noise_aware and any(e.variance is not None for e in complete)
+        if self.noise_aware and not given_noise:  # one learned noise level: cap the far-worse
+            costs = capped_costs(costs)
         X = self._unit(designs)
         R = -torch.tensor(costs, dtype=torch.float64)  # Eq. 4
         Yvar = None
-        if self.noise_aware and any(e.variance is not None for e in complete):
-            given = [e.variance or 0.0 for e in complete] + [0.0] * (len(costs) - len(complete))
+        if given_noise:
+            # an estimate without a usable variance (a flight too short to estimate its own
+            # noise) gets the median variance of the others, not that of an exact value
+            known = [float(e.variance) for e in complete if e.variance is not None]
+            pooled = float(np.median(known)) if known else 0.0
+            given = [pooled if e.variance is None else float(e.variance) for e in complete]
+            given += [pooled] * (len(costs) - len(complete))
             spread = float(R.var()) if len(costs) > 1 else 0.0
             floor = _YVAR_FLOOR * (spread if spread > 0 else 1.0)
             Yvar = torch.tensor(given, dtype=torch.float64).clamp_min(floor)

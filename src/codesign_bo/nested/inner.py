@@ -129,6 +129,9 @@ class InnerResult:
         return plot_windows(self.windows, ax)
 
 
+#: A noise-aware flight reports a standard error only with at least this many windows flown.
+MIN_WINDOWS_FOR_SE = 3
+
 _NOISE_FIELDS = ("best_cost_se", "best_sample_cost", "noise_sd", "confirmed")
 
 
@@ -384,7 +387,9 @@ class OnlineTuner:
             out |= {
                 "best_control": pb.design,
                 "best_cost": pb.cost,
-                "best_cost_se": pb.se,
+                # fewer windows than MIN_WINDOWS_FOR_SE cannot estimate the noise: no
+                # standard error (the outer loop then gives it the others' median variance)
+                "best_cost_se": pb.se if len(samples) >= MIN_WINDOWS_FOR_SE else None,
                 "noise_sd": pb.noise_sd,
             }
         return out
@@ -408,7 +413,9 @@ class OnlineTuner:
             noise = {**noise, "confirmed": True, "best_control": dict(control)}
             if self.noise_aware:
                 mean, sd = opt.predict([control])
-                noise |= {"best_cost": mean[0], "best_cost_se": sd[0]}
+                n_ok = sum(h["state"] == "complete" for h in opt.history)
+                se = sd[0] if n_ok >= MIN_WINDOWS_FOR_SE else None
+                noise |= {"best_cost": mean[0], "best_cost_se": se}
                 noise["noise_sd"] = opt.posterior_best().noise_sd
             else:
                 noise["best_cost"] = cost
