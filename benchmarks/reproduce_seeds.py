@@ -6,9 +6,13 @@ to ``benchmarks/results/reproduce_seeds.json``.
 
     python benchmarks/reproduce_seeds.py [--seeds 0-9] [--workers 2] [--failures feasibility]
 
-Superseded by ``codesign-bo benchmark --strategies local-penalization --batch-sizes 1,3,4
---seeds 0-29`` (the same studies, one task per batch size and seed, on a pool or Dask, with a
-resumable store and the claims tested); kept working so its stored results can be remade.
+The same studies are the benchmark's local-penalization cells at 1, 3 and 4 designs per batch
+(``codesign-bo benchmark``: one task per batch size and seed, the same settings and seeds);
+``--from-benchmark DIR`` writes this script's table and JSON from a benchmark's results
+instead of running them again, so the reproduction's seed table and the benchmark are one
+set of runs:
+
+    python benchmarks/reproduce_seeds.py --from-benchmark docs/benchmark --seeds 0-49
 """
 
 from __future__ import annotations
@@ -38,6 +42,12 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--failures", default="feasibility")
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument(
+        "--from-benchmark",
+        type=Path,
+        default=None,
+        help="read the runs from a benchmark results directory instead of running them",
+    )
     args = ap.parse_args()
 
     from codesign_bo import economics
@@ -47,7 +57,47 @@ def main() -> None:
     gt = load_ground_truth()
     j_star = gt["optimum"]["J"] if gt else None
     rows = []
-    for seed in _seeds(args.seeds):
+    seeds = _seeds(args.seeds)
+    command = (
+        f"python benchmarks/reproduce_seeds.py --seeds {args.seeds} --failures {args.failures}"
+    )
+    if args.from_benchmark is not None:
+        from codesign_bo.benchmark.runner import load_results
+
+        _meta, runs = load_results(args.from_benchmark)
+        found = {
+            (r["seed"], r["batch_size"]): r
+            for r in runs
+            if r["strategy"] == "local-penalization" and "error" not in r
+        }
+        missing = [(s, b) for s in seeds for b in (1, 3, 4) if (s, b) not in found]
+        if missing:
+            raise SystemExit(f"error: --from-benchmark: no run for seed {missing[0][0]}, "
+                             f"batch size {missing[0][1]}")  # fmt: skip
+        for seed in seeds:
+            for b in (1, 3, 4):
+                r = found[seed, b]
+                rows.append(
+                    {
+                        "seed": seed,
+                        "batch_size": b,
+                        "iterations": r["iterations"],
+                        "evaluations": r["experiments"],
+                        "failures": r["failures"],
+                        "converged": r["converged"],
+                        "best_cost": r["best_cost"],
+                        "best_design": r["best_design"],
+                        "best_control": r["best_control"],
+                        "regret": r["regret"],
+                        "priced_cost_usd": r["priced_cost_usd"],
+                    }
+                )
+        command = (
+            f"python benchmarks/reproduce_seeds.py --from-benchmark {args.from_benchmark} "
+            f"--seeds {args.seeds}"
+        )
+        seeds = []  # nothing to run
+    for seed in seeds:
         settings = replace(StudySettings(seed=seed), failures=args.failures)
         t = time.perf_counter()
         with tempfile.TemporaryDirectory() as tmp:
@@ -76,8 +126,7 @@ def main() -> None:
     args.out.write_text(
         json.dumps(
             {
-                "command": f"python benchmarks/reproduce_seeds.py --seeds {args.seeds} "
-                f"--failures {args.failures}",
+                "command": command,
                 "ground_truth_J": j_star,
                 "runs": rows,
             },
