@@ -21,6 +21,11 @@ first design of the second batch is abandoned (a warped print) and replaced with
 test's run).
 
     python examples/campaign/simulated_lab.py --plant bat-lab --db /tmp/lab.sqlite --name lab
+
+With ``--simulator`` as well, the campaign has the BAT model as its simulator (a
+``[simulator]`` table added to the space file): ``campaign simulate`` tunes 12 simulated
+designs before the first prototype and simulates each batch's flights after each ``suggest``,
+so that every ``tune`` starts warm.
 """
 
 from __future__ import annotations
@@ -120,8 +125,13 @@ def bat_lab(args: argparse.Namespace) -> dict:
     space = Path(args.space or Path(__file__).with_name("bat-lab-space.toml"))
     if args.quick:
         space = _quick_space(space, Path(args.db).with_suffix(".space.toml"))
+    if args.simulator:  # the BAT model beside the channel: the [simulator] table
+        text = space.read_text() + '\n[simulator]\nplant = "bat"\ndesigns = 12\n'
+        space = Path(args.db).with_suffix(".sim-space.toml")
+        space.write_text(text)
     init = ["campaign", "init", args.name, "--space", str(space), "--db", args.db]
     cli(*init, *(["--batch-size", str(args.batch_size)] if args.batch_size else []))
+    simulate = ["campaign", "simulate", args.name, "--db", args.db, "--workers", "2"]
     batch = Path(args.db).with_suffix(".batch.csv")
     flights = vetoes = 0
     abandoned = reflown = None
@@ -153,11 +163,15 @@ def bat_lab(args: argparse.Namespace) -> dict:
         print(f"{command} design {ident}: J = {done['best_cost']}", file=sys.stderr)
         return done
 
+    if args.simulator:
+        cli(*simulate)  # 12 designs tuned in the simulator, before the first prototype
     while True:
         batch.unlink(missing_ok=True)
         cli("campaign", "suggest", args.name, "--db", args.db, "--out", str(batch))
         if not batch.exists():  # the campaign has stopped (Eq. 24 or its budget)
             break
+        if args.simulator:
+            cli(*simulate)  # the batch's simulated flights, ready before the rig is
         batches += 1
         with batch.open() as f:
             rows = [
@@ -246,9 +260,16 @@ def main(argv: list[str] | None = None) -> dict:
     )
     ap.add_argument("--seed", type=int, default=0, help="bat-lab's seed (turbulence, build error)")
     ap.add_argument("--quick", action="store_true", help="bat-lab: short flights, small budget")
+    ap.add_argument(
+        "--simulator",
+        action="store_true",
+        help="bat-lab: the BAT model as the campaign's simulator ([simulator] plant = bat)",
+    )
     args = ap.parse_args(argv)
     if args.plant == "bat-lab":
         return bat_lab(args)
+    if args.simulator:
+        ap.error("--simulator needs --plant bat-lab (the rig beside the model)")
     if args.space is None:
         args.space = str(Path(__file__).with_name("bat-space.toml"))
 
