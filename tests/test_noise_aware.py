@@ -365,3 +365,22 @@ def test_an_estimate_without_a_variance_gets_the_others_median_not_zero():
     assert sd[None] == pytest.approx(sd[0.04])  # as uncertain as the others' estimates
     assert sd[0.0] < sd[None] / 2  # an exact value told as such stays exact
     assert OUTLIER_CAP == 5.0
+
+
+def test_the_standard_error_never_collapses_below_that_of_the_mean_of_the_data():
+    """bat-lab runs reported standard errors of 0.0003 and 0.0007 and stopped early: the outer
+    GP's output scale had gone to zero.  The floor is the standard error of the observations'
+    weighted mean, sqrt(1 / sum(1 / var_i))."""
+    opt = BatchBayesianOptimizer(Space({"x": (0.0, 1.0)}), seed=0, noise_aware=True)
+    xs = [0.1, 0.3, 0.5, 0.7, 0.9]
+    opt.tell([{"x": x} for x in xs], [16.0] * 5, variances=[0.04] * 5, allow_unasked=True)
+    assert opt.predict([{"x": 0.5}])[1][0] < 0.01  # the latent posterior alone: collapsed
+    assert opt.posterior_best().se == pytest.approx(math.sqrt(0.04 / 5), rel=1e-6)
+    # learned noise: at least noise_sd / sqrt(n)
+    rng = np.random.default_rng(3)
+    learned = BatchBayesianOptimizer(THETA, seed=0, noise_aware=True)
+    thetas = np.linspace(0.0, 20.0, 12)
+    learned.tell([{"theta": float(t)} for t in thetas],
+                 [16.0 + float(rng.normal(0.0, 0.3)) for _ in thetas], allow_unasked=True)  # fmt: skip
+    pb = learned.posterior_best()
+    assert pb.se >= pb.noise_sd / math.sqrt(12) - 1e-12

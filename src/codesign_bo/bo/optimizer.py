@@ -153,7 +153,9 @@ class PosteriorBest:
     """The best design by the GP's posterior mean among the designs evaluated (noise-aware).
 
     ``cost`` is the posterior mean of J there (Eq. 10, with R = -J) and ``se`` its standard
-    error (the posterior standard deviation of the latent J, Eq. 11); ``noise_sd`` is the
+    error (the posterior standard deviation of the latent J, Eq. 11, at least the standard
+    error the mean of all the observations would have: ``noise_sd / sqrt(n)``, or with given
+    variances ``1 / sqrt(sum 1 / var_i)``); ``noise_sd`` is the
     observation noise's standard deviation the GP learned (cost units; None when the noise is
     given per observation); ``id`` the evaluation's id.
     """
@@ -596,12 +598,18 @@ class BatchBayesianOptimizer(OuterBooks):
             if not _given_noise(model):
                 scale = float(model.outcome_transform.stdvs.reshape(()))
                 noise_sd = math.sqrt(float(model.likelihood.noise.detach().reshape(-1)[0])) * scale
+                floor = noise_sd / math.sqrt(len(_R))
+            else:
+                Yvar = self._training_data(complete, failed)[2]
+                floor = float(torch.rsqrt((1.0 / Yvar).sum()))
         mu = mean.tolist()
         k = min(range(len(complete)), key=lambda i: (-mu[i], complete[i].id))
         self._best[key] = PosteriorBest(
             dict(complete[k].design),
             -float(mu[k]),
-            math.sqrt(max(float(var[k]), 0.0)),
+            # never surer than the mean of all the noisy observations would be: a GP whose
+            # fitted output scale went to zero reports a posterior variance of about nothing
+            max(math.sqrt(max(float(var[k]), 0.0)), floor),
             int(complete[k].id),
             noise_sd,
         )

@@ -24,6 +24,7 @@ simulator's best setting ``p_c*(p_p)``; one initial setting instead of two.
 from __future__ import annotations
 
 import copy
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
@@ -414,9 +415,10 @@ class OnlineTuner:
             if self.noise_aware:
                 mean, sd = opt.predict([control])
                 n_ok = sum(h["state"] == "complete" for h in opt.history)
-                se = sd[0] if n_ok >= MIN_WINDOWS_FOR_SE else None
-                noise |= {"best_cost": mean[0], "best_cost_se": se}
-                noise["noise_sd"] = opt.posterior_best().noise_sd
+                noise_sd = opt.posterior_best().noise_sd
+                floor = 0.0 if noise_sd is None else noise_sd / math.sqrt(n_ok)
+                se = max(sd[0], floor) if n_ok >= MIN_WINDOWS_FOR_SE else None
+                noise |= {"best_cost": mean[0], "best_cost_se": se, "noise_sd": noise_sd}
             else:
                 noise["best_cost"] = cost
             noise["best_sample_cost"] = min(noise["best_sample_cost"], cost)
