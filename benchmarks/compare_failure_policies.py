@@ -3,7 +3,7 @@
     python benchmarks/reproduce_seeds.py --seeds 0-9 --failures worst \\
         --out benchmarks/results/reproduce_seeds_worst.json
     python benchmarks/compare_failure_policies.py \\
-        benchmarks/results/reproduce_seeds.json benchmarks/results/reproduce_seeds_worst.json
+        benchmarks/results/reproduce_seeds_2c6c148.json benchmarks/results/reproduce_seeds_worst.json
 
 Runs are paired by (seed, batch size); only pairs present in both files are compared.  Printed
 per file: median and worst regret and the failed experiments over the pairs, and in how many

@@ -3,7 +3,8 @@
 The committed benchmark (``docs/benchmark``) is the evidence ``docs/benchmark.md`` quotes; this
 script checks that it still is what today's code computes: it draws ``--tasks`` of its finished
 tasks (seeded, spread over the strategies), runs each again exactly as ``codesign-bo benchmark``
-runs it (:func:`codesign_bo.benchmark.tasks.run_task`, one process, serial), and compares the
+runs it (:func:`codesign_bo.benchmark.tasks.run_task` in a worker process with one BLAS thread,
+as the benchmark's pool runs it), and compares the
 outer iterations, experiments, best design, best cost and regret.  A task matches when the counts
 are equal and the numbers agree to ``--rtol`` (default 1e-6: the last digits of a GP fit may move
 with the BLAS, a design may not).
@@ -83,9 +84,23 @@ def main(argv: list[str] | None = None) -> int:
     chosen = sample(rows, args.tasks, args.seed)
     report = []
     t0 = time.perf_counter()
-    for i, stored in enumerate(chosen, 1):
+    # in a worker process as the benchmark runs them: one BLAS/OpenMP thread (a GP fit with
+    # two threads differs in its last digits, and a run's path through the designs with it)
+    from codesign_bo.execution import make_executor
+
+    with make_executor("process", 1) as ex:
+        results = [
+            ex.submit(
+                run_task,
+                {k: stored[k] for k in ("strategy", "batch_size", "seed")},
+                meta["plant"],
+                bool(meta.get("quick")),
+            )
+            for stored in chosen
+        ]
+        outcomes = [f.result() for f in results]
+    for i, (stored, now) in enumerate(zip(chosen, outcomes, strict=True), 1):
         task = {k: stored[k] for k in ("strategy", "batch_size", "seed")}
-        now = run_task(task, meta["plant"], bool(meta.get("quick")))
         diffs = compare(stored, now, args.rtol)
         name = f"{task['strategy']}/b{task['batch_size']}/s{task['seed']}"
         print(

@@ -248,6 +248,7 @@ def test_holm_against_a_hand_worked_example():
     assert holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
     assert holm([0.5, 0.6]) == [1.0, 1.0]  # capped at 1 (0.5 x 2), order kept
     assert holm([0.2]) == [0.2] and holm([]) == []
+    assert holm([2.7e-18, 0.5])[0] == pytest.approx(5.4e-18)  # tiny p stays tiny, not 0
 
 
 def test_seeds_to_decide_gives_the_sign_test_its_power():

@@ -256,7 +256,7 @@ def holm(pvalues: Sequence[float]) -> list[float]:
     for rank, i in enumerate(np.argsort(p, kind="stable")):
         running = max(running, min(1.0, (m - rank) * float(p[i])))
         out[i] = running
-    return [round(float(x), 15) for x in out]
+    return [float(f"{float(x):.12g}") for x in out]  # 12 digits: 4e-17 stays 4e-17
 
 
 def _lower(test: Mapping[str, Any]) -> bool:
