@@ -109,3 +109,13 @@ def test_doe_settings_reach_the_g_optimal_loop_and_only_it():
         get_strategy("local-penalization", doe={"gamma": 0.3})
     with pytest.raises(InvalidInputError, match="gamma: must be in"):
         get_strategy("doe-es", doe={"gamma": 1.5}).make_optimizer(space, {"batch_size": 9})
+
+
+def test_a_benchmark_task_with_doe_settings_runs_and_records_them():
+    m = run_task(
+        {"strategy": "doe-es", "batch_size": 9, "seed": 0, "doe": {"gamma": 0.3}},
+        "spring-mass",
+        True,
+    )
+    assert "error" not in m, m.get("error")
+    assert m["doe"] == {"gamma": 0.3} and m["iterations"] >= 1

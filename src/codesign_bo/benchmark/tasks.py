@@ -63,7 +63,7 @@ def run_task(task: Mapping[str, Any], plant: str, quick: bool) -> dict[str, Any]
             executor="serial",
             select_on_executor=False,
             strategy=strategy,
-            run_name=Task(**task).name,
+            run_name=Task(task["strategy"], int(task["batch_size"]), int(task["seed"])).name,
             simulator=simulator,
         )
         windows = [0]
