@@ -146,6 +146,14 @@ class CampaignSpec(CoDesignSettings):
             raise err(exc.field, exc.problem) from None
         return spec
 
+    def config(self) -> dict[str, Any]:
+        """:meth:`CoDesignSettings.config`, with ``simulator`` only when there is one (a
+        campaign without a simulator is identified as before)."""
+        out = super().config()
+        if out.get("simulator") is None:
+            out.pop("simulator", None)
+        return out
+
     def differences(self, other: CoDesignSettings) -> list[str]:
         """The keys (dotted) where two specs differ."""
         a, b = _flatten(self.to_mapping()), _flatten(other.to_mapping())
