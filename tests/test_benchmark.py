@@ -282,7 +282,8 @@ def bench_reference(tmp_path_factory):
     return ref
 
 
-@pytest.mark.parametrize(("sig", "after_tasks"), [("SIGKILL", 1), ("SIGTERM", 2), ("SIGINT", 3)])
+# SIGTERM's graceful path is the same as SIGINT's here, and test_reproduce_cli kills with it
+@pytest.mark.parametrize(("sig", "after_tasks"), [("SIGKILL", 1), ("SIGINT", 3)])
 def test_benchmark_killed_leaves_no_process_and_resumes_exactly(
     bench_reference, tmp_path, sig, after_tasks
 ):
