@@ -273,6 +273,22 @@ def table(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def lab_recommendation(results: dict[str, Any], level: str = "default") -> dict[str, Any]:
+    """``codesign-bo recommend``'s computation on these runs (each arm one cell): expected priced
+    cost at the stop, P(the recommendation within 1 % of J*_rig), regret median and 90th
+    percentile, bootstrap intervals (:func:`codesign_bo.benchmark.recommend.recommend`)."""
+    from codesign_bo.benchmark.recommend import recommend
+    from codesign_bo.plants.bat import load_rig_truth
+
+    rows = [
+        {**r, "strategy": r["arm"]}
+        for r in results.get("runs", [])
+        if "error" not in r and r.get("level", "default") == level
+    ]
+    target = 0.01 * abs(load_rig_truth(level)["optimum"]["J"])
+    return recommend(rows, target)
+
+
 def plot(results: dict[str, Any], path: Path) -> None:
     """Rig regret against prototypes built: each run's trace (thin) and its stop (dot), per arm;
     a recommendation that does not fly on the rig's truth is a cross at the top."""
@@ -338,6 +354,9 @@ def main() -> None:
     if a.table:
         stored = json.loads(path.read_text())
         print(table(stored))
+        from codesign_bo.benchmark.recommend import render_text
+
+        print("\n" + render_text(lab_recommendation(stored, a.mismatch)))
         if a.figure:
             plot(stored, Path(a.figure))
         return

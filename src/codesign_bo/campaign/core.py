@@ -317,7 +317,9 @@ class Campaign:
         rows = books_of(self).rows()
         return {"simulated": rows, "source_model": self.source_model} if rows else {}
 
-    def _need_simulator(self) -> Any:
+    def require_simulator(self) -> Any:
+        """The campaign's simulator plant; refused (``InvalidInputError`` naming
+        ``simulator``) when the campaign has none."""
         plant = self.simulator
         if plant is None:
             raise InvalidInputError(
@@ -354,7 +356,7 @@ class Campaign:
         from ..execution import make_executor
         from .simulator import MAX_SIMULATED_DESIGNS, run_simulations
 
-        plant = self._need_simulator()
+        plant = self.require_simulator()
         if designs is None:
             designs = 12 if self.spec.simulator is None else self.spec.simulator.designs
         if isinstance(designs, bool) or not isinstance(designs, int) or designs < 0:

@@ -266,19 +266,18 @@ def run_simulations(
     books = open_books(campaign, plant)
     phase = store.find_run(books.phase_name).id
     with store.transaction():
-        kinds = {b.iteration: b.diagnostics.get("kind") for b in store.batches(phase)}
-        mine = [e for e in store.evaluations(phase) if kinds.get(e.iteration) == "simulated"]
+        kinds = {b.iteration: b.diagnostics for b in store.batches(phase)}
+        mine = [
+            e
+            for e in store.evaluations(phase)
+            if kinds.get(e.iteration, {}).get("kind") == "simulated"
+        ]
         if designs > len(mine):
             chosen = simulated_designs(spec.plant_space, designs, spec.seed)[len(mine) :]
             it = store.next_iteration(phase)
-            store.add_batch(
-                phase,
-                it,
-                chosen,
-                diagnostics={"iteration": it, "kind": "simulated", "first": len(mine)},
-            )
+            kinds[it] = {"iteration": it, "kind": "simulated", "first": len(mine)}
+            store.add_batch(phase, it, chosen, diagnostics=kinds[it])
         store.requeue_running(phase)
-        kinds = {b.iteration: b.diagnostics for b in store.batches(phase)}
         todo = [
             e
             for e in store.evaluations(phase, state=["pending"])

@@ -384,7 +384,7 @@ def simulate(
                     + (f"; {r['skipped_runs']} run(s) imported before" if r["skipped_runs"] else "")
                 )
                 return
-            c._need_simulator()  # before the progress bar
+            c.require_simulator()  # before the progress bar
             with Progress(
                 TextColumn("[bold]simulate"),
                 BarColumn(),
