@@ -273,6 +273,31 @@ def table(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+#: the benchmark's strategy names of this script's arms
+BENCHMARK_ARMS = {
+    "local-penalization": "local-penalization",
+    "sim-informed": "ar1",
+    "sim-transfer": "sim-transfer",
+}
+
+
+def benchmark_runs(directory: Path, batch_size: int) -> list[dict[str, Any]]:
+    """The arms' runs stored by ``codesign-bo benchmark --plant bat-lab`` (the same tasks as
+    :func:`run_arm` at the default mismatch: same plant, simulator, settings and seeds)."""
+    from codesign_bo.benchmark.runner import load_results
+
+    meta, rows = load_results(directory)
+    if meta.get("plant") != "bat-lab":
+        raise SystemExit(f"error: --from-benchmark: {directory} is not a bat-lab benchmark")
+    return [
+        {**r, "arm": BENCHMARK_ARMS[r["strategy"]], "level": "default"}
+        for r in rows
+        if r["strategy"] in BENCHMARK_ARMS
+        and int(r["batch_size"]) == batch_size
+        and "error" not in r
+    ]
+
+
 def lab_recommendation(results: dict[str, Any], level: str = "default") -> dict[str, Any]:
     """``codesign-bo recommend``'s computation on these runs (each arm one cell): expected priced
     cost at the stop, P(the recommendation within 1 % of J*_rig), regret median and 90th
@@ -343,6 +368,13 @@ def main() -> None:
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--figure", default="", help="write the regret/prototypes figure here")
     ap.add_argument("--table", action="store_true", help="print the stored results as markdown")
+    ap.add_argument(
+        "--from-benchmark",
+        default="",
+        help="--table: add the runs of a `codesign-bo benchmark --plant bat-lab` output "
+        "directory (its local-penalization, sim-informed and sim-transfer cells at --batch-size; "
+        "the same tasks as this script's at the default mismatch)",
+    )
     a = ap.parse_args()
     if not 1 <= a.workers <= 2:
         raise SystemExit("error: --workers: at most 2 on this machine")
@@ -352,7 +384,11 @@ def main() -> None:
         raise SystemExit(f"error: --arms: unknown {', '.join(bad)}; choose from {', '.join(ARMS)}")
     path = Path(a.out)
     if a.table:
-        stored = json.loads(path.read_text())
+        stored = json.loads(path.read_text()) if path.is_file() else {"runs": [], "flights": []}
+        if a.from_benchmark:
+            stored["runs"] = [
+                r for r in stored["runs"] if r.get("level") != "default"
+            ] + benchmark_runs(Path(a.from_benchmark), a.batch_size)
         print(table(stored))
         from codesign_bo.benchmark.recommend import render_text
 

@@ -172,6 +172,9 @@ def test_recommend_prints_an_unbounded_interval_as_unbounded():
     out = recommend(rows, 0.1, n_boot=500)
     text = render_text(out)
     assert "unbounded" in text and "inf" not in text
+    assert "]unbounded" not in text and "]u" not in text  # columns stay apart when wide
+    head = text.splitlines()[3]
+    assert head.split()[:3] == ["strategy", "N", "seeds"]
     doc = json.loads(json.dumps(to_json(out)))  # strict JSON: no Infinity
     assert doc["cells"][0]["regret_p90"] is None and doc["cells"][0]["regret_p90_ci95"][1] is None
 

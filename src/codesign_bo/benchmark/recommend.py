@@ -213,21 +213,34 @@ def render_text(out: Mapping[str, Any]) -> str:
         "it recommends at the stop",
         "",
     ]
-    head = (
-        f"{'strategy':<20}{'N':>3}{'seeds':>6}  {'cost at the stop':<30}"
-        f"{'P(reach)':<22}{'median regret':<28}{'90th pct regret':<28}{'hindsight $':>12}"
-    )
-    lines.append(head)
+    table = [
+        ["strategy", "N", "seeds", "cost at the stop", "P(reach)", "median regret",
+         "90th pct regret", "hindsight $"]
+    ]  # fmt: skip
     for c in out["cells"]:
         hind = c["hindsight_first_reach_usd"]
-        lines.append(
-            f"{c['strategy']:<20}{c['batch_size']:>3}{c['seeds']:>6}  "
-            f"{_fmt(c['expected_cost_usd'], 'usd') + ' ' + format_interval(c['expected_cost_ci95_usd'], 'usd'):<30}"
-            f"{_fmt(c['p_reach'], 'p') + ' ' + format_interval(c['p_reach_ci95'], 'p'):<22}"
-            f"{_fmt(c['regret_median'], '') + ' ' + format_interval(c['regret_median_ci95']):<28}"
-            f"{_fmt(c['regret_p90'], '') + ' ' + format_interval(c['regret_p90_ci95']):<28}"
-            f"{'-' if hind is None else _fmt(hind, 'usd'):>12}"
+        table.append(
+            [
+                c["strategy"],
+                str(c["batch_size"]),
+                str(c["seeds"]),
+                _fmt(c["expected_cost_usd"], "usd")
+                + " "
+                + format_interval(c["expected_cost_ci95_usd"], "usd"),
+                _fmt(c["p_reach"], "p") + " " + format_interval(c["p_reach_ci95"], "p"),
+                _fmt(c["regret_median"], "") + " " + format_interval(c["regret_median_ci95"]),
+                _fmt(c["regret_p90"], "") + " " + format_interval(c["regret_p90_ci95"]),
+                "-" if hind is None else _fmt(hind, "usd"),
+            ]
         )
+    widths = [max(len(row[i]) for row in table) for i in range(len(table[0]))]
+    right = {1, 2, 7}  # numbers alone: right-aligned
+    for row in table:
+        cells = [
+            v.rjust(w) if i in right else v.ljust(w)
+            for i, (v, w) in enumerate(zip(row, widths, strict=True))
+        ]
+        lines.append("  ".join(cells).rstrip())
     lines.append("")
     lines.append(
         "hindsight $: mean priced cost up to the first iteration within the target, over the "
