@@ -410,7 +410,10 @@ def summarize_lab(rows: dict[str, list[dict]]) -> dict[str, Any]:
         inf = math.inf
 
         def reg(arm: str, k: int) -> float:
-            r = by_seed[arm][k]["regret"]
+            # the true cost itself: both arms' truths of one seed are on the same flows, while
+            # a stored "regret" may hold an earlier J* (rows written before J*_rig moved to
+            # the truth's own flows), which would offset one arm against the other
+            r = by_seed[arm][k]["true"]
             return inf if r is None else r
 
         lower = sum(reg("noise-aware", k) < reg("raw", k) for k in common)

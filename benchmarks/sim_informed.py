@@ -109,8 +109,11 @@ def run_arm(arm: str, seed: int, level: str, batch_size: int, designs: int) -> d
     return out
 
 
-def fly_pair(index: int, design: dict[str, float], level: str) -> dict[str, Any]:
-    """One design flown on the rig cold and warm-started (same flight: same turbulence)."""
+def fly_pair(
+    index: int, design: dict[str, float], level: str, inner_epsilon: float | None = None
+) -> dict[str, Any]:
+    """One design flown on the rig cold and warm-started (same flight: same turbulence);
+    ``inner_epsilon``: the inner loop's relative Eq. 24 tolerance instead of the study's."""
     import warnings
 
     warnings.filterwarnings("ignore")
@@ -123,8 +126,13 @@ def fly_pair(index: int, design: dict[str, float], level: str) -> dict[str, Any]
     problem = load_problem("bat-lab")
     lp = LevelProblem(level)
     settings = problem.codesign_settings(4, index).with_spaces(lp.plant())
+    rig = settings  # the rig flights' inner loop (the simulated flight keeps the study's)
+    if inner_epsilon is not None:
+        rig = replace(
+            settings, inner_convergence=replace(settings.inner_convergence, epsilon=inner_epsilon)
+        )
 
-    tuner = replace(settings, noise_aware=True, confirm_window=True).inner_tuner(0, index)
+    tuner = replace(rig, noise_aware=True, confirm_window=True).inner_tuner(0, index)
     sim_tuner = replace(settings, noise_aware=False, confirm_window=False).inner_tuner(0, index)
 
     class Flight:  # the same flight of the prototype for both arms
@@ -364,6 +372,12 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=4)
     ap.add_argument("--designs", type=int, default=12)
     ap.add_argument("--flights", type=int, default=12)
+    ap.add_argument(
+        "--inner-epsilon",
+        type=float,
+        default=None,
+        help="windows part: the inner loop's relative Eq. 24 tolerance (default: the study's 0.001)",
+    )
     ap.add_argument("--out", default="benchmarks/results/sim_informed.json")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--figure", default="", help="write the regret/prototypes figure here")
@@ -417,7 +431,7 @@ def main() -> None:
             from codesign_bo.plants.bat.simulator import PLANT_SPACE
 
             for i, d in enumerate(simulated_designs(PLANT_SPACE, a.flights, 101)):
-                futs[pool.submit(fly_pair, i, d, a.mismatch)] = ("flight", i)
+                futs[pool.submit(fly_pair, i, d, a.mismatch, a.inner_epsilon)] = ("flight", i)
         if "codesign" in a.parts.split(","):
             for seed in _seeds(a.seeds):
                 for arm in arms:
