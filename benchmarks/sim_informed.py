@@ -199,15 +199,18 @@ def summarize(results: dict[str, Any]) -> dict[str, Any]:
         wpf = [w for r in rs for w in (r.get("simulations") or {}).get("windows_per_flight", [])]
         if not any(r.get("simulations") for r in rs):  # lab-only: the windows over prototypes
             wpf = [r["inner_windows"] / r["experiments"] for r in rs if r["experiments"]]
-        j_star = (
-            rs[0]["regret"] is not None and rs[0]["true_cost"] - rs[0]["regret"] if rs else None
-        )
+        known = [r for r in rs if r["regret"] is not None]
+        j_star = known[0]["true_cost"] - known[0]["regret"] if known else None
         out[arm] = {
             "seeds": len(rs),
             "prototypes_median": _median([r["experiments"] for r in rs]),
             "failed_median": _median([r["failures"] for r in rs]),
             "priced_cost_median": _median([r["priced_cost_usd"] for r in rs]),
-            "regret_median": _median(regrets),
+            # a recommendation that does not fly is the worst (as codesign-bo recommend has it)
+            "regret_median": _median(
+                [math.inf if r["regret"] is None else r["regret"] for r in rs]
+            ),
+            "regret_median_flown": _median(regrets),
             "regret_mean": statistics.fmean(regrets) if regrets else None,
             "does_not_fly": sum(r["regret"] is None for r in rs),
             "within_1pct": sum(
@@ -242,6 +245,41 @@ def summarize(results: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def paired(results: dict[str, Any], arm: str, other: str) -> dict[str, Any] | None:
+    """``arm`` against ``other`` seed by seed: regret at the stop on the rig's true cost (a
+    recommendation that does not fly counts as the higher; sign test, ties dropped,
+    two-sided) and prototypes built."""
+    from scipy.stats import binomtest
+
+    runs = [r for r in results.get("runs", []) if "error" not in r]
+    mine = {r["seed"]: r for r in runs if r["arm"] == arm}
+    theirs = {r["seed"]: r for r in runs if r["arm"] == other}
+    common = sorted(set(mine) & set(theirs))
+    if not common:
+        return None
+
+    def reg(r: dict[str, Any]) -> float:
+        return math.inf if r["regret"] is None else float(r["regret"])
+
+    lower = sum(reg(mine[k]) < reg(theirs[k]) for k in common)
+    higher = sum(reg(mine[k]) > reg(theirs[k]) for k in common)
+    fewer = sum(mine[k]["experiments"] < theirs[k]["experiments"] for k in common)
+    more = sum(mine[k]["experiments"] > theirs[k]["experiments"] for k in common)
+    return {
+        "arm": arm,
+        "other": other,
+        "seeds": len(common),
+        "regret_lower": lower,
+        "regret_higher": higher,
+        "regret_sign_test_p": binomtest(lower, lower + higher).pvalue if lower + higher else 1.0,
+        "prototypes_fewer": fewer,
+        "prototypes_more": more,
+        "prototypes_sign_test_p": binomtest(fewer, fewer + more).pvalue if fewer + more else 1.0,
+        "prototypes_median_ratio": statistics.median(mine[k]["experiments"] for k in common)
+        / statistics.median(theirs[k]["experiments"] for k in common),
+    }
+
+
 def table(results: dict[str, Any]) -> str:
     """The per-seed and per-arm results as markdown (what docs/sim-informed.md quotes)."""
     runs = [r for r in results.get("runs", []) if "error" not in r]
@@ -266,7 +304,7 @@ def table(results: dict[str, Any]) -> str:
     lines += [
         "",
         "| arm | seeds | prototypes (median) | failed (median) | priced cost (median) "
-        "| regret (median) | does not fly | within 1 % of J*_rig | windows per rig flight "
+        "| regret (median; does not fly = worst) | does not fly | within 1 % of J*_rig | windows per rig flight "
         "(mean) | wall time per run (mean) |",
         "|---|" + "---|" * 9,
     ]
@@ -274,10 +312,26 @@ def table(results: dict[str, Any]) -> str:
         m = summ[arm]
         lines.append(
             f"| {arm} | {m['seeds']} | {m['prototypes_median']} | {m['failed_median']} | "
-            f"${m['priced_cost_median']:,.0f} | {fmt(m['regret_median']) if m['regret_median'] is not None else '-'} | {m['does_not_fly']} | "
+            f"${m['priced_cost_median']:,.0f} | {'-' if m['regret_median'] is None else ('does not fly' if math.isinf(m['regret_median']) else fmt(m['regret_median']))} | {m['does_not_fly']} | "
             f"{m['within_1pct']} | {fmt(m['windows_per_flight_mean'], '{:.1f}')} | "
             f"{m['wall_time_s_mean']:.0f} s |"
         )
+    pairs = [paired(results, "ar1", o) for o in ("local-penalization", "sim-transfer")]
+    pairs = [p for p in pairs if p]
+    if pairs:
+        lines += [
+            "",
+            "| ar1 against | seeds | regret lower / higher (sign test p) | prototypes fewer / "
+            "more (p) | prototypes, median ratio |",
+            "|---|---|---|---|---|",
+        ]
+        for p in pairs:
+            lines.append(
+                f"| {p['other']} | {p['seeds']} | {p['regret_lower']} / {p['regret_higher']} "
+                f"({p['regret_sign_test_p']:.3g}) | {p['prototypes_fewer']} / "
+                f"{p['prototypes_more']} ({p['prototypes_sign_test_p']:.3g}) | "
+                f"{p['prototypes_median_ratio']:.2f} |"
+            )
     return "\n".join(lines)
 
 
@@ -322,7 +376,7 @@ def lab_recommendation(results: dict[str, Any], level: str = "default") -> dict[
     return recommend(rows, target)
 
 
-def plot(results: dict[str, Any], path: Path) -> None:
+def plot(results: dict[str, Any], path: Path, level: str = "default") -> None:
     """Rig regret against prototypes built: each run's trace (thin) and its stop (dot), per arm;
     a recommendation that does not fly on the rig's truth is a cross at the top."""
     import matplotlib
@@ -353,9 +407,12 @@ def plot(results: dict[str, Any], path: Path) -> None:
         nf = [r["experiments"] for r in mine if r["regret"] is None]
         ax.scatter(nf, [top] * len(nf), color=c, marker="x", s=30)
     ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.axhline(0.01 * LevelProblem(level).optimum_cost, color="0.4", lw=0.8, ls="--")
+    ax.set_yscale("symlog", linthresh=0.1)  # the many small regrets apart, the few large ones in
+    ax.set_ylim(bottom=min(0.0, min(known, default=0.0)), top=top * 1.3)
     ax.set_xlabel("prototypes built")
     ax.set_ylabel("regret at the stop on the rig's true cost")
-    ax.set_title("bat-lab, default mismatch (x: recommendation does not fly)")
+    ax.set_title(f"bat-lab, mismatch {level} (x: does not fly; dashed: 1 % of J*_rig)")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -408,7 +465,7 @@ def main() -> None:
 
         print("\n" + render_text(lab_recommendation(stored, a.mismatch)))
         if a.figure:
-            plot(stored, Path(a.figure))
+            plot(stored, Path(a.figure), a.mismatch)
         return
     results: dict[str, Any] = {"runs": [], "flights": []}
     if a.resume and path.is_file():
@@ -466,7 +523,7 @@ def main() -> None:
             save()
     save()
     if a.figure:
-        plot(results, Path(a.figure))
+        plot(results, Path(a.figure), a.mismatch)
     print(json.dumps(results["summary"], indent=1))
     print(f"sim_informed: {len(futs)} tasks in {time.perf_counter() - t0:.0f} s; {path}")
 

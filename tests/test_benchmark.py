@@ -19,7 +19,14 @@ from codesign_bo.benchmark.recommend import (
     to_json,
 )
 from codesign_bo.benchmark.runner import load_results, run_benchmark
-from codesign_bo.benchmark.statistics import cells_of, claims, holm, paired, seeds_to_decide
+from codesign_bo.benchmark.statistics import (
+    cells_of,
+    claims,
+    holm,
+    paired,
+    seeds_to_decide,
+    unpaired,
+)
 from codesign_bo.benchmark.tasks import Task
 from codesign_bo.execution import make_executor
 
@@ -244,6 +251,24 @@ def test_paired_comparisons_and_claim_verdicts():
     c4 = out[(4, "local-penalization N=4 against local-penalization N=1: priced cost")]
     assert c4["verdict"].startswith("undecided — the observed effect is nil")
     assert out[(1, "local-penalization N=1")]["verdict"] == "supported"
+
+
+def test_a_recommendation_that_does_not_fly_counts_as_the_higher_regret():
+    # bat-lab: a run's regret is None when its recommendation fails on the true cost
+    a = [{"seed": s, "regret": 0.1} for s in range(10)]
+    b = [{"seed": s, "regret": None if s < 7 else 0.05} for s in range(10)]
+    p = paired(a, b, "regret")
+    assert (p["lower"], p["equal"], p["higher"]) == (7, 0, 3) and p["n"] == 10
+    assert p["median_difference"] == pytest.approx(0.05)  # over the finite pairs only
+    assert paired(b, b, "regret")["equal"] == 10  # two that do not fly tie
+    u = unpaired(a, b, "regret")
+    assert (u["n_a"], u["n_b"]) == (10, 10) and u["p_lower"] == pytest.approx(0.7)
+    # where no run has a regret (no ground truth) there is nothing to compare
+    none = [{"seed": s, "regret": None} for s in range(5)]
+    assert paired(none, none, "regret") is None and unpaired(none, none, "regret") is None
+    # other metrics keep leaving out what is missing
+    c = [{"seed": s, "iterations": None if s < 2 else 3} for s in range(5)]
+    assert paired(c, c, "iterations")["n"] == 3
 
 
 def test_holm_against_a_hand_worked_example():

@@ -172,30 +172,59 @@ def seeds_to_decide(test: Mapping[str, Any], m: int = 1) -> int | None:
     return need if need <= MAX_SEEDS else None
 
 
+#: metrics where a run without a value did worst: a regret is missing when the run's
+#: recommendation does not fly on the true cost (``bat-lab``), so it counts as the higher
+WORST_WHEN_MISSING = ("regret",)
+
+
+def _values(
+    a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, Any]], key: str
+) -> tuple[bool, Any]:
+    """Whether a missing ``key`` is the worst value (``inf``; only where some run has one),
+    and the getter to use."""
+    worst = key in WORST_WHEN_MISSING and any(r.get(key) is not None for r in [*a, *b])
+
+    def get(r: Mapping[str, Any]) -> float | None:
+        v = r.get(key)
+        if v is None:
+            return math.inf if worst else None
+        return float(v)
+
+    return worst, get
+
+
 def paired(
     a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, Any]], key: str
 ) -> dict[str, Any] | None:
-    """Runs of cell ``a`` against cell ``b`` on metric ``key``, paired by seed (sign test)."""
+    """Runs of cell ``a`` against cell ``b`` on metric ``key``, paired by seed (sign test).
+
+    A missing regret (a recommendation that does not fly on the truth) is the higher of its
+    pair (:data:`WORST_WHEN_MISSING`); the mean and median differences are over the pairs
+    where both are finite."""
     from scipy.stats import binomtest
 
+    _, get = _values(a, b, key)
     bb = {r["seed"]: r for r in b}
-    d = [
-        float(r[key]) - float(bb[r["seed"]][key])
+    pairs = [
+        (get(r), get(bb[r["seed"]]))
         for r in a
-        if r["seed"] in bb and r.get(key) is not None and bb[r["seed"]].get(key) is not None
+        if r["seed"] in bb and get(r) is not None and get(bb[r["seed"]]) is not None
     ]
-    if not d:
+    if not pairs:
         return None
-    lower, equal, higher = sum(x < 0 for x in d), sum(x == 0 for x in d), sum(x > 0 for x in d)
+    lower = sum(x < y for x, y in pairs)
+    higher = sum(x > y for x, y in pairs)
+    equal = len(pairs) - lower - higher
+    d = [x - y for x, y in pairs if math.isfinite(x) and math.isfinite(y)]
     p = binomtest(lower, lower + higher).pvalue if lower + higher else 1.0
     return {
         "kind": "paired",
-        "n": len(d),
+        "n": len(pairs),
         "lower": lower,
         "equal": equal,
         "higher": higher,
-        "mean_difference": float(np.mean(d)),
-        "median_difference": float(np.median(d)),
+        "mean_difference": float(np.mean(d)) if d else math.nan,
+        "median_difference": float(np.median(d)) if d else math.nan,
         "p": float(p),
     }
 
@@ -203,11 +232,13 @@ def paired(
 def unpaired(
     a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, Any]], key: str
 ) -> dict[str, Any] | None:
-    """Runs of cell ``a`` against cell ``b`` on metric ``key``, not paired (Mann-Whitney U)."""
+    """Runs of cell ``a`` against cell ``b`` on metric ``key``, not paired (Mann-Whitney U;
+    a missing regret is the worst, as in :func:`paired`)."""
     from scipy.stats import mannwhitneyu
 
-    x = np.array([float(r[key]) for r in a if r.get(key) is not None])
-    y = np.array([float(r[key]) for r in b if r.get(key) is not None])
+    _, get = _values(a, b, key)
+    x = np.array([v for v in map(get, a) if v is not None], dtype=float)
+    y = np.array([v for v in map(get, b) if v is not None], dtype=float)
     if x.size == 0 or y.size == 0:
         return None
     less = float(np.mean(x[:, None] < y[None, :]))
