@@ -457,9 +457,13 @@ def main() -> None:
     if a.table:
         stored = json.loads(path.read_text()) if path.is_file() else {"runs": [], "flights": []}
         if a.from_benchmark:
+            from_bench = benchmark_runs(Path(a.from_benchmark), a.batch_size)
+            given = {r["arm"] for r in from_bench}  # the benchmark's runs replace those arms'
             stored["runs"] = [
-                r for r in stored["runs"] if r.get("level") != "default"
-            ] + benchmark_runs(Path(a.from_benchmark), a.batch_size)
+                r
+                for r in stored["runs"]
+                if not (r.get("level", "default") == "default" and r["arm"] in given)
+            ] + from_bench
         print(table(stored))
         from codesign_bo.benchmark.recommend import render_text
 
