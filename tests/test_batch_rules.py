@@ -176,3 +176,35 @@ def test_a_state_without_batch_rule_rebuilds_with_local_penalization():
     state = opt.state_dict()
     del state["settings"]["batch_rule"]
     assert BatchBayesianOptimizer.from_state_dict(state).batch_rule == "local-penalization"
+
+
+def test_a_warm_start_no_fit_can_leave_falls_back_to_the_cold_fit(monkeypatch):
+    """BoTorch's ModelFittingError from the warm-started fit: the cold fit decides (a lab-only
+    bat-lab run had ended there); when every fit fails the error is still raised."""
+    from botorch.exceptions.errors import ModelFittingError
+
+    X = B.space_filling(2, 8, 0, min_distance=1e-6)
+    R = -((X - 0.3) ** 2).sum(-1)
+    _, first = B.fit_surrogate(X[:4], R[:4])
+    previous = {**first, "cold_fit_n": 4}  # 8 < 2 * 5: a warm fit alone, normally
+    real = B._sur.fit_gp
+
+    def warm_fails(*args, init=None, **kwargs):
+        if init is not None:
+            raise ModelFittingError("All attempts to fit the model have failed.")
+        return real(*args, **kwargs)
+
+    _, normal = B.fit_surrogate(X[:7], R[:7], previous=previous)
+    assert normal["start"] == "warm"
+    monkeypatch.setattr(B._sur, "fit_gp", warm_fails)
+    model, info = B.fit_surrogate(X[:7], R[:7], previous=previous)
+    assert info["start"] == "cold" and info["cold_fit_n"] == 7
+    cold = real(X[:7], R[:7])
+    assert B._sur.gp_hyperparameters(model) == B._sur.gp_hyperparameters(cold)
+
+    def all_fail(*args, **kwargs):
+        raise ModelFittingError("All attempts to fit the model have failed.")
+
+    monkeypatch.setattr(B._sur, "fit_gp", all_fail)
+    with pytest.raises(ModelFittingError):
+        B.fit_surrogate(X[:7], R[:7], previous=previous)

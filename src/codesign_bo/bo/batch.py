@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 import torch
 from botorch.acquisition import AcquisitionFunction
+from botorch.exceptions.errors import ModelFittingError
 from botorch.models.model import Model
 from torch import Tensor
 
@@ -149,12 +150,22 @@ def fit_surrogate(
     n = int(X.shape[0])
     fits = []
     if previous is not None:
-        warm = _sur.fit_gp(
-            X, R, kernel=kernel, noise_free=noise_free, init=previous["hyperparameters"], Yvar=Yvar
-        )
-        fits.append(("warm", warm))
+        try:
+            warm = _sur.fit_gp(
+                X,
+                R,
+                kernel=kernel,
+                noise_free=noise_free,
+                init=previous["hyperparameters"],
+                Yvar=Yvar,
+            )
+            fits.append(("warm", warm))
+        except ModelFittingError:
+            # a start no fit can leave (BoTorch's retries included): the cold fit decides
+            # (bat-lab, mismatch none, lab-only seed 22 ended here before)
+            pass
     cold_n = previous["cold_fit_n"] if previous is not None else 0
-    if previous is None or n >= 2 * cold_n:
+    if previous is None or n >= 2 * cold_n or not fits:
         fits.append(("cold", _sur.fit_gp(X, R, kernel=kernel, noise_free=noise_free, Yvar=Yvar)))
         cold_n = n
     scored = [(_sur.log_marginal_likelihood(m), i, how, m) for i, (how, m) in enumerate(fits)]
