@@ -199,8 +199,7 @@ def summarize(results: dict[str, Any]) -> dict[str, Any]:
         wpf = [w for r in rs for w in (r.get("simulations") or {}).get("windows_per_flight", [])]
         if not any(r.get("simulations") for r in rs):  # lab-only: the windows over prototypes
             wpf = [r["inner_windows"] / r["experiments"] for r in rs if r["experiments"]]
-        known = [r for r in rs if r["regret"] is not None]
-        j_star = known[0]["true_cost"] - known[0]["regret"] if known else None
+        j_star = LevelProblem(rs[0].get("level", "default")).optimum_cost if rs else None
         out[arm] = {
             "seeds": len(rs),
             "prototypes_median": _median([r["experiments"] for r in rs]),
@@ -246,37 +245,34 @@ def summarize(results: dict[str, Any]) -> dict[str, Any]:
 
 
 def paired(results: dict[str, Any], arm: str, other: str) -> dict[str, Any] | None:
-    """``arm`` against ``other`` seed by seed: regret at the stop on the rig's true cost (a
-    recommendation that does not fly counts as the higher; sign test, ties dropped,
-    two-sided) and prototypes built."""
-    from scipy.stats import binomtest
+    """``arm`` against ``other`` seed by seed, with the benchmark's sign test
+    (:func:`codesign_bo.benchmark.statistics.paired`): regret at the stop on the rig's true
+    cost (a recommendation that does not fly counts as the higher) and prototypes built."""
+    from codesign_bo.benchmark.statistics import paired as sign_test
 
     runs = [r for r in results.get("runs", []) if "error" not in r]
-    mine = {r["seed"]: r for r in runs if r["arm"] == arm}
-    theirs = {r["seed"]: r for r in runs if r["arm"] == other}
-    common = sorted(set(mine) & set(theirs))
-    if not common:
+    mine = [r for r in runs if r["arm"] == arm]
+    theirs = [r for r in runs if r["arm"] == other]
+    regret = sign_test(mine, theirs, "regret")
+    built = sign_test(mine, theirs, "experiments")
+    if regret is None or built is None:
         return None
+    common = {r["seed"] for r in mine} & {r["seed"] for r in theirs}
 
-    def reg(r: dict[str, Any]) -> float:
-        return math.inf if r["regret"] is None else float(r["regret"])
+    def median_built(rs: list[dict[str, Any]]) -> float:
+        return statistics.median(r["experiments"] for r in rs if r["seed"] in common)
 
-    lower = sum(reg(mine[k]) < reg(theirs[k]) for k in common)
-    higher = sum(reg(mine[k]) > reg(theirs[k]) for k in common)
-    fewer = sum(mine[k]["experiments"] < theirs[k]["experiments"] for k in common)
-    more = sum(mine[k]["experiments"] > theirs[k]["experiments"] for k in common)
     return {
         "arm": arm,
         "other": other,
-        "seeds": len(common),
-        "regret_lower": lower,
-        "regret_higher": higher,
-        "regret_sign_test_p": binomtest(lower, lower + higher).pvalue if lower + higher else 1.0,
-        "prototypes_fewer": fewer,
-        "prototypes_more": more,
-        "prototypes_sign_test_p": binomtest(fewer, fewer + more).pvalue if fewer + more else 1.0,
-        "prototypes_median_ratio": statistics.median(mine[k]["experiments"] for k in common)
-        / statistics.median(theirs[k]["experiments"] for k in common),
+        "seeds": regret["n"],
+        "regret_lower": regret["lower"],
+        "regret_higher": regret["higher"],
+        "regret_sign_test_p": regret["p"],
+        "prototypes_fewer": built["lower"],
+        "prototypes_more": built["higher"],
+        "prototypes_sign_test_p": built["p"],
+        "prototypes_median_ratio": median_built(mine) / median_built(theirs),
     }
 
 
@@ -286,6 +282,10 @@ def table(results: dict[str, Any]) -> str:
     seeds = sorted({r["seed"] for r in runs})
     arms = list(dict.fromkeys(r["arm"] for r in runs))
     fmt = lambda x, f="{:.3f}": "does not fly" if x is None else f.format(x)  # noqa: E731
+
+    def fmt_regret(x: float | None) -> str:  # a median that does not fly is infinite
+        return "-" if x is None else fmt(None if math.isinf(x) else x)
+
     lines = [
         "| seed | " + " | ".join(arms) + " |",
         "|---|" + "---|" * len(arms),
@@ -312,7 +312,7 @@ def table(results: dict[str, Any]) -> str:
         m = summ[arm]
         lines.append(
             f"| {arm} | {m['seeds']} | {m['prototypes_median']} | {m['failed_median']} | "
-            f"${m['priced_cost_median']:,.0f} | {'-' if m['regret_median'] is None else ('does not fly' if math.isinf(m['regret_median']) else fmt(m['regret_median']))} | {m['does_not_fly']} | "
+            f"${m['priced_cost_median']:,.0f} | {fmt_regret(m['regret_median'])} | {m['does_not_fly']} | "
             f"{m['within_1pct']} | {fmt(m['windows_per_flight_mean'], '{:.1f}')} | "
             f"{m['wall_time_s_mean']:.0f} s |"
         )

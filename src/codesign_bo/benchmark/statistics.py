@@ -31,7 +31,7 @@ The paper's claims:
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -177,20 +177,14 @@ def seeds_to_decide(test: Mapping[str, Any], m: int = 1) -> int | None:
 WORST_WHEN_MISSING = ("regret",)
 
 
-def _values(
+def _getter(
     a: Sequence[Mapping[str, Any]], b: Sequence[Mapping[str, Any]], key: str
-) -> tuple[bool, Any]:
-    """Whether a missing ``key`` is the worst value (``inf``; only where some run has one),
-    and the getter to use."""
+) -> Callable[[Mapping[str, Any]], float | None]:
+    """A run's ``key`` as a float; a missing one is ``inf`` where it is the worst
+    (:data:`WORST_WHEN_MISSING`, and only where some run has a value), else ``None``."""
     worst = key in WORST_WHEN_MISSING and any(r.get(key) is not None for r in [*a, *b])
-
-    def get(r: Mapping[str, Any]) -> float | None:
-        v = r.get(key)
-        if v is None:
-            return math.inf if worst else None
-        return float(v)
-
-    return worst, get
+    missing = math.inf if worst else None
+    return lambda r: missing if r.get(key) is None else float(r[key])
 
 
 def paired(
@@ -203,12 +197,12 @@ def paired(
     where both are finite."""
     from scipy.stats import binomtest
 
-    _, get = _values(a, b, key)
-    bb = {r["seed"]: r for r in b}
+    get = _getter(a, b, key)
+    bb = {r["seed"]: get(r) for r in b}
     pairs = [
-        (get(r), get(bb[r["seed"]]))
+        (x, bb[r["seed"]])
         for r in a
-        if r["seed"] in bb and get(r) is not None and get(bb[r["seed"]]) is not None
+        if r["seed"] in bb and (x := get(r)) is not None and bb[r["seed"]] is not None
     ]
     if not pairs:
         return None
@@ -236,7 +230,7 @@ def unpaired(
     a missing regret is the worst, as in :func:`paired`)."""
     from scipy.stats import mannwhitneyu
 
-    _, get = _values(a, b, key)
+    get = _getter(a, b, key)
     x = np.array([v for v in map(get, a) if v is not None], dtype=float)
     y = np.array([v for v in map(get, b) if v is not None], dtype=float)
     if x.size == 0 or y.size == 0:
