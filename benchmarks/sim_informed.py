@@ -34,11 +34,15 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
+#: arm: (strategy, multi-source model, Eq. 24's n on the rig with the simulator; None: the
+#: paper's 2).  The ``-n2`` arms are sim-informed as it stopped before n = 1 became its default.
 ARMS = {
-    "ar1": ("sim-informed", "ar1"),  # the default model
-    "prior-mean": ("sim-informed", "prior-mean"),
-    "local-penalization": ("local-penalization", None),
-    "sim-transfer": ("sim-transfer", "prior-mean"),
+    "ar1": ("sim-informed", "ar1", 1),  # the default
+    "ar1-n2": ("sim-informed", "ar1", None),
+    "prior-mean": ("sim-informed", "prior-mean", 1),
+    "prior-mean-n2": ("sim-informed", "prior-mean", None),
+    "local-penalization": ("local-penalization", None, None),
+    "sim-transfer": ("sim-transfer", "prior-mean", 1),
 }
 
 
@@ -85,8 +89,8 @@ def run_arm(arm: str, seed: int, level: str, batch_size: int, designs: int) -> d
 
     t0 = time.perf_counter()
     problem = LevelProblem(level)
-    name, model = ARMS[arm]
-    sim = SimulatorSettings(designs=designs, model=model) if model else None
+    name, model, n = ARMS[arm]
+    sim = SimulatorSettings(designs=designs, model=model, convergence_n=n) if model else None
     strategy = get_strategy(name, simulator=sim)
     codesign = NestedCoDesign(
         problem.plant(),
@@ -316,7 +320,7 @@ def table(results: dict[str, Any]) -> str:
             f"{m['within_1pct']} | {fmt(m['windows_per_flight_mean'], '{:.1f}')} | "
             f"{m['wall_time_s_mean']:.0f} s |"
         )
-    pairs = [paired(results, "ar1", o) for o in ("local-penalization", "sim-transfer")]
+    pairs = [paired(results, "ar1", o) for o in ("local-penalization", "sim-transfer", "ar1-n2")]
     pairs = [p for p in pairs if p]
     if pairs:
         lines += [

@@ -190,6 +190,34 @@ def test_sim_strategies_and_their_settings():
         SimulatorSettings(model="cokriging")
     with pytest.raises(InvalidInputError, match="simulator.designs"):
         SimulatorSettings(designs=0)
+    for bad in (0, True, 1.5):
+        with pytest.raises(InvalidInputError, match="simulator.convergence_n"):
+            SimulatorSettings(convergence_n=bad)
+
+
+def test_sim_informed_stops_by_eq24_with_its_own_n():
+    """Eq. 24's n on the rig: 1 by default with a simulator, the settings' own with None;
+    sim-transfer keeps its one-prototype budget; a lab-only run keeps the paper's 2."""
+    from codesign_bo import NestedCoDesign
+    from codesign_bo.nested.simulation import SimulatorSettings
+    from codesign_bo.nested.strategies import get_strategy
+    from codesign_bo.plants.toy import FirstOrderToyPlant
+
+    def rule(strategy, simulator=True):
+        return NestedCoDesign(
+            FirstOrderToyPlant(),
+            strategy=strategy,
+            simulator=FirstOrderToyPlant() if simulator else None,
+            executor="serial",
+        ).settings.convergence
+
+    assert rule("sim-informed").n == 1
+    assert rule("local-penalization", simulator=False).n == 2
+    assert rule(get_strategy("sim-informed", simulator=SimulatorSettings(convergence_n=3))).n == 3
+    keep = get_strategy("sim-informed", simulator=SimulatorSettings(convergence_n=None))
+    assert rule(keep).n == 2
+    transfer = rule("sim-transfer")
+    assert transfer.max_iterations == 1 and transfer.n == 2
 
 
 def test_a_lab_only_strategy_refuses_a_simulator():

@@ -336,6 +336,11 @@ class NestedCoDesign:
                     n_initial=1,
                     convergence=replace(self.settings.convergence, max_iterations=1),
                 )
+            elif sim.convergence_n is not None:  # Eq. 24's n on the rig (SimulatorSettings)
+                self.settings = replace(
+                    self.settings,
+                    convergence=replace(self.settings.convergence, n=sim.convergence_n),
+                )
         if not callable(getattr(plant, "start", None)):
             raise InvalidInputError(
                 "plant", "must have a start(plant_design) method returning a session"

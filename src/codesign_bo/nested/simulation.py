@@ -53,13 +53,20 @@ class SimulatorSettings:
     ``designs``: simulated plant designs before the first prototype (``sim-informed``);
     ``model``: the multi-source model (``"ar1"``, the default, or ``"prior-mean"``);
     ``warm_start``: warm-start each rig flight from a simulated flight of the same design;
-    ``transfer``: ``sim-transfer`` (the simulator's own optimum, one prototype).
+    ``transfer``: ``sim-transfer`` (the simulator's own optimum, one prototype);
+    ``convergence_n``: the ``n`` of the outer loop's Eq. 24 on the rig (``None``: the
+    settings' own, the paper's 2).  The default 1 stops once one batch of prototypes has not
+    moved the best by the tolerance (its standard error under it as well, noise-aware): the
+    first batch already starts at the simulator's optimum, not at space-filling designs, and on
+    ``bat-lab`` (50 seeds, ``docs/sim-informed.md``) ``n = 2`` built three times the prototypes
+    for a regret no better.
     """
 
     designs: int = 12
     model: str = "ar1"
     warm_start: bool = True
     transfer: bool = False
+    convergence_n: int | None = 1
 
     def __post_init__(self) -> None:
         from ..bo.optimizer import SOURCE_MODEL_NAMES as SOURCE_MODELS
@@ -75,6 +82,11 @@ class SimulatorSettings:
         for name in ("warm_start", "transfer"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidInputError(f"simulator.{name}", "must be True or False")
+        n = self.convergence_n
+        if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+            raise InvalidInputError(
+                "simulator.convergence_n", f"must be None or an integer >= 1, got {n!r}"
+            )
 
 
 def check_simulator(
