@@ -6,7 +6,13 @@ fresh ``codesign-bo benchmark`` processes, alternating 1 and 2 workers, ``--repe
 each, into scratch folders; prints the wall times, the best of each, their ratio, the summed
 task times, and checks that both gave identical results.
 
-    python benchmarks/benchmark_speedup.py [--repeat 1] [--quick] [--plant bat] [--seeds 0-3]
+    python benchmarks/benchmark_speedup.py [--repeat 1] [--quick] [--plant bat] [--seeds 0-3] [--dask]
+
+With ``--dask`` each repeat also runs the same command on a Dask cluster (``--executor dask
+--address``): a scheduler and two single-thread worker processes started by this script on this
+machine (``distributed.LocalCluster``), the way ``DASK_ADDRESS=... sh docs/make_benchmark.sh``
+runs on a real one; its wall time against the process pool's with 2 workers is the cluster's
+overhead (scheduling, sending each task and its result over TCP).
 
 The wall time includes what does not run in parallel: the CLI's start (imports), starting the
 workers (each imports torch and CasADi), and writing the report and figures at the end, some
@@ -20,6 +26,7 @@ Needs a quiet machine: on a 2-core machine any other load goes straight into the
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import subprocess
 import sys
@@ -38,17 +45,35 @@ def main() -> None:
     ap.add_argument("--seeds", default="0-3")
     ap.add_argument("--strategies", default="local-penalization,doe-es")
     ap.add_argument("--batch-sizes", default="1,3")
+    ap.add_argument("--dask", action="store_true", help="also on a local Dask cluster of 2")
     args = ap.parse_args()
-    times: dict[int, list[float]] = {1: [], 2: []}
-    work: dict[int, list[float]] = {1: [], 2: []}  # the tasks' own wall times, summed
-    runs: dict[int, list] = {}
-    with tempfile.TemporaryDirectory(prefix="strategies-speedup-") as tmp:
+    arms: list[int | str] = [1, 2, *(["dask"] if args.dask else [])]
+    times: dict[int | str, list[float]] = {a: [] for a in arms}
+    work: dict[int | str, list[float]] = {a: [] for a in arms}  # task wall times, summed
+    runs: dict[int | str, list] = {}
+    with contextlib.ExitStack() as stack:
+        tmp = stack.enter_context(tempfile.TemporaryDirectory(prefix="strategies-speedup-"))
+        address = ""
+        if args.dask:
+            from distributed import LocalCluster
+
+            cluster = stack.enter_context(
+                LocalCluster(
+                    n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+                )
+            )
+            address = cluster.scheduler_address.removeprefix("tcp://")
         for rep in range(args.repeat):
-            for w in (1, 2):
+            for w in arms:
                 out = Path(tmp) / f"w{w}-{rep}"
+                run = (
+                    ["--executor", "dask", "--address", address]
+                    if w == "dask"
+                    else ["--workers", str(w)]
+                )
                 cmd = [*CLI, "benchmark", "--plant", args.plant, "--strategies",
                        args.strategies, "--batch-sizes", args.batch_sizes, "--seeds", args.seeds,
-                       "--workers", str(w), "--out", str(out)]  # fmt: skip
+                       *run, "--out", str(out)]  # fmt: skip
                 if args.quick:
                     cmd.append("--quick")
                 t = time.perf_counter()
@@ -64,7 +89,8 @@ def main() -> None:
                     for r in res
                 ]
                 print(
-                    f"workers {w}, repeat {rep}: {dt:.1f} s ({len(res)} tasks, "
+                    f"{'dask cluster of 2' if w == 'dask' else f'workers {w}'}, repeat {rep}: "
+                    f"{dt:.1f} s ({len(res)} tasks, "
                     f"{work[w][-1]:.1f} s of task time)",
                     flush=True,
                 )
@@ -75,6 +101,13 @@ def main() -> None:
         f"task time with 2 workers / with 1: {min(work[2]) / min(work[1]):.2f}"
     )
     print("identical results:", runs[1] == runs[2])
+    if args.dask:
+        bd = min(times["dask"])
+        print(
+            f"dask cluster of 2 single-thread workers: {bd:.1f} s, {bd / b2:.2f} times the "
+            f"process pool of 2; task time {min(work['dask']) / min(work[2]):.2f} times; "
+            f"identical results: {runs['dask'] == runs[1]}"
+        )
 
 
 if __name__ == "__main__":

@@ -70,6 +70,8 @@ def simulated_rows(c: Campaign) -> list[tuple]:
         ('plant = "toy"\nmodel = "kriging"', "simulator.model", "ar1"),
         ('plant = "toy"\nwarm_start = "yes"', "simulator.warm_start", "true or false"),
         ('plant = "toy"\ncolour = 1', "simulator.colour", "unknown key"),
+        ('plant = "toy"\nconvergence_n = 0', "simulator.convergence_n", "integer >= 1"),
+        ('plant = "toy"\nconvergence_n = true', "simulator.convergence_n", "integer >= 1"),
         ('plant = "toy"\n[simulator.settings]\nspeed = 2', "simulator.settings.speed", "tau"),
     ],
 )
@@ -115,6 +117,20 @@ def test_a_simulator_over_other_parameters_is_refused_and_nothing_is_stored(tmp_
 
     with pytest.raises(InvalidInputError, match="simulator: its plant_space"):
         Campaign.init("c", CampaignSpec.from_toml(TOY), db=":memory:", simulator=SpringMassPlant())
+
+
+def test_with_simulated_data_eq24_asks_the_tables_n(tmp_path):
+    """Eq. 24's n on the rig: the paper's 2 until simulated data exist, then the table's
+    convergence_n (default 1, as sim-informed); written to the stored spec only when set."""
+    for extra, n in ((SIM, 1), (SIM + "convergence_n = 2\n", 2)):
+        spec = CampaignSpec.from_toml(TOY + extra)
+        assert ("convergence_n" in spec.to_mapping()["simulator"]) == (n != 1)
+        with Campaign.init("c", spec, db=":memory:") as c:
+            assert c.journal.optimizer.convergence.n == 2  # nothing simulated yet
+            c.simulate(4)
+            c.journal.reload()
+            assert c.journal.optimizer.convergence.n == n
+            assert c.journal.optimizer.convergence.epsilon == spec.convergence.epsilon
 
 
 def test_simulate_without_a_simulator_says_how_to_add_one(tmp_path):

@@ -41,6 +41,7 @@ import json
 import math
 import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -315,7 +316,15 @@ class Campaign:
         if not has_simulated(self):
             return {}
         rows = books_of(self).rows()
-        return {"simulated": rows, "source_model": self.source_model} if rows else {}
+        if not rows:
+            return {}
+        n = 1 if self.spec.simulator is None else self.spec.simulator.convergence_n
+        return {
+            "simulated": rows,
+            "source_model": self.source_model,
+            # Eq. 24's n on the rig with simulated data (SimulatorSettings.convergence_n)
+            "convergence": replace(self.spec.convergence, n=n),
+        }
 
     def require_simulator(self) -> Any:
         """The campaign's simulator plant; refused (``InvalidInputError`` naming

@@ -11,6 +11,7 @@ A lab's calibrated simulator is a cheap second source of ``J`` (strategy ``sim-i
     designs = 12                # simulated designs of `campaign simulate` (default 12)
     model = "ar1"               # the multi-source model: ar1 (default) or prior-mean
     warm_start = true           # each rig flight starts from a simulated flight (default)
+    convergence_n = 1           # Eq. 24's n on the rig with simulated data (default 1; 2: the paper's)
     [simulator.settings]        # the plant's own settings (keyword arguments)
     theta_sp_start = 10.0
 
@@ -26,7 +27,11 @@ status, export and report, never priced (Eq. 46 to 50) and never counted as prot
 :mod:`codesign_bo.bo.multisource`, on whose rig posterior the batch is penalized), and
 ``tune`` starts each flight at the simulator's best setting for that design, the simulated
 ``J(theta)`` as the inner GP's prior (:meth:`~codesign_bo.nested.inner.OnlineTuner.warm_started`).
-Without a simulator and without simulated data a campaign is exactly as before.
+Once simulated data exist, Eq. 24 (``status``'s stop) asks ``convergence_n`` batches of
+prototypes without a move of the best by the tolerance (default 1, as the strategy
+``sim-informed``: its first batch already starts at the simulator's optimum; see
+``docs/sim-informed.md`` for what was measured).  Without a simulator and without simulated
+data a campaign is exactly as before.
 
 >>> spec = SimulatorSpec.from_value({"plant": "toy", "settings": {"tau": 1.0}}, "simulator", None)
 >>> spec.designs, spec.model, spec.build().tau
@@ -80,7 +85,7 @@ SIMULATOR_PLANTS: dict[str, tuple[str, str]] = {
 }
 
 #: The keys of the ``[simulator]`` table.
-SIMULATOR_KEYS = ("plant", "settings", "designs", "model", "warm_start")
+SIMULATOR_KEYS = ("plant", "settings", "designs", "model", "warm_start", "convergence_n")
 
 #: At most this many simulated designs (the multi-source GP is fitted on all of them).
 MAX_SIMULATED_DESIGNS = 1000
@@ -95,6 +100,7 @@ class SimulatorSpec:
     designs: int = 12
     model: str = "ar1"
     warm_start: bool = True
+    convergence_n: int = 1
 
     @classmethod
     def from_value(cls, value: Any, name: str, default: Any) -> SimulatorSpec | None:
@@ -139,7 +145,10 @@ class SimulatorSpec:
         warm = value.get("warm_start", True)
         if not isinstance(warm, bool):
             raise InvalidInputError(f"{name}.warm_start", f"must be true or false, got {warm!r}")
-        spec = cls(plant, tuple(sorted(settings.items())), designs, model, warm)
+        n = value.get("convergence_n", 1)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise InvalidInputError(f"{name}.convergence_n", f"must be an integer >= 1, got {n!r}")
+        spec = cls(plant, tuple(sorted(settings.items())), designs, model, warm, n)
         spec._check_settings(name)
         return spec
 
@@ -161,7 +170,10 @@ class SimulatorSpec:
         out: dict[str, Any] = {"plant": self.plant}
         if self.settings:
             out["settings"] = dict(self.settings)
-        return out | {"designs": self.designs, "model": self.model, "warm_start": self.warm_start}
+        out |= {"designs": self.designs, "model": self.model, "warm_start": self.warm_start}
+        if self.convergence_n != 1:  # a campaign stored before the key is identified as before
+            out["convergence_n"] = self.convergence_n
+        return out
 
     def build(self) -> Any:
         """The simulator plant (its settings checked by the plant itself)."""
