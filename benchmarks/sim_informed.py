@@ -253,6 +253,7 @@ def paired(results: dict[str, Any], arm: str, other: str) -> dict[str, Any] | No
     (:func:`codesign_bo.benchmark.statistics.paired`): regret at the stop on the rig's true
     cost (a recommendation that does not fly counts as the higher) and prototypes built."""
     from codesign_bo.benchmark.statistics import paired as sign_test
+    from codesign_bo.benchmark.statistics import seeds_to_decide
 
     runs = [r for r in results.get("runs", []) if "error" not in r]
     mine = [r for r in runs if r["arm"] == arm]
@@ -273,6 +274,8 @@ def paired(results: dict[str, Any], arm: str, other: str) -> dict[str, Any] | No
         "regret_lower": regret["lower"],
         "regret_higher": regret["higher"],
         "regret_sign_test_p": regret["p"],
+        # seeds for power 0.8 at p < 0.05 if the observed share held (None: no number would)
+        "regret_seeds_to_decide": None if regret["p"] < 0.05 else seeds_to_decide(regret),
         "prototypes_fewer": built["lower"],
         "prototypes_more": built["higher"],
         "prototypes_sign_test_p": built["p"],
@@ -325,14 +328,20 @@ def table(results: dict[str, Any]) -> str:
     if pairs:
         lines += [
             "",
-            "| ar1 against | seeds | regret lower / higher (sign test p) | prototypes fewer / "
-            "more (p) | prototypes, median ratio |",
-            "|---|---|---|---|---|",
+            "| ar1 against | seeds | regret lower / higher (sign test p) | seeds to decide "
+            "| prototypes fewer / more (p) | prototypes, median ratio |",
+            "|---|---|---|---|---|---|",
         ]
         for p in pairs:
+            need = p["regret_seeds_to_decide"]
+            need = (
+                "decided"
+                if p["regret_sign_test_p"] < 0.05
+                else ("none would" if need is None else f"about {need}")
+            )
             lines.append(
                 f"| {p['other']} | {p['seeds']} | {p['regret_lower']} / {p['regret_higher']} "
-                f"({p['regret_sign_test_p']:.3g}) | {p['prototypes_fewer']} / "
+                f"({p['regret_sign_test_p']:.3g}) | {need} | {p['prototypes_fewer']} / "
                 f"{p['prototypes_more']} ({p['prototypes_sign_test_p']:.3g}) | "
                 f"{p['prototypes_median_ratio']:.2f} |"
             )
@@ -390,18 +399,25 @@ def plot(results: dict[str, Any], path: Path, level: str = "default") -> None:
 
     runs = [r for r in results.get("runs", []) if "error" not in r]
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    colors = {"local-penalization": "C0", "prior-mean": "C1", "ar1": "C2", "sim-transfer": "C3"}
+    colors = {
+        "local-penalization": "C0",
+        "prior-mean": "C1",
+        "ar1": "C2",
+        "sim-transfer": "C3",
+        "ar1-n2": "C4",
+    }
     labels = {
         "local-penalization": "lab-only",
-        "ar1": "sim-informed, ar1 (default)",
+        "ar1": "sim-informed (default: Eq. 24 n = 1)",
         "prior-mean": "sim-informed, prior-mean",
+        "ar1-n2": "sim-informed, the paper's n = 2 (stops only)",
     }
     known = [r["regret"] for r in runs if r["regret"] is not None]
     top = max(known) * 1.15 if known else 1.0
     for arm in dict.fromkeys(r["arm"] for r in runs):
         c = colors.get(arm, "k")
         mine = [r for r in runs if r["arm"] == arm]
-        for r in mine:
+        for r in mine if not arm.endswith("-n2") else ():  # n = 2 runs on the n = 1 traces
             pts = [(t["experiments"], t["regret"]) for t in r["trace"] if t["regret"] is not None]
             if pts:
                 ax.plot(*zip(*pts, strict=True), color=c, alpha=0.25, lw=0.8)

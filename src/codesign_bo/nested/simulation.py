@@ -57,9 +57,10 @@ class SimulatorSettings:
     ``convergence_n``: the ``n`` of the outer loop's Eq. 24 on the rig (``None``: the
     settings' own, the paper's 2).  The default 1 stops once one batch of prototypes has not
     moved the best by the tolerance (its standard error under it as well, noise-aware): the
-    first batch already starts at the simulator's optimum, not at space-filling designs, and on
-    ``bat-lab`` (50 seeds, ``docs/sim-informed.md``) ``n = 2`` built three times the prototypes
-    for a regret no better.
+    first batch already starts at the simulator's optimum, not at space-filling designs.  On
+    ``bat-lab`` (``docs/sim-informed.md``) n = 1 built 0.45 of lab-only's prototypes (median, 50
+    seeds) at a regret not worse; n = 2 built 1.8 times n = 1's for a regret lower in the
+    direction of every mismatch level, none decided.
     """
 
     designs: int = 12
