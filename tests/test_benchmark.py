@@ -381,3 +381,19 @@ def test_tasks_are_started_largest_batches_first(tmp_path, monkeypatch):
     ]
     _, rows = load_results(tmp_path)
     assert [(r["strategy"], r["batch_size"], r["seed"]) for r in rows] == sorted(started)
+
+
+def test_a_joint_run_on_bat_lab_is_judged_on_the_truth_of_its_own_setting():
+    """joint-qlognei's designs carry the setting (theta_sp): the true cost of its
+    recommendation is that of its plant part flown at that setting (it used to raise)."""
+    from codesign_bo.benchmark.problems import load_problem
+    from codesign_bo.benchmark.tasks import run_task
+
+    out = run_task({"strategy": "joint-qlognei", "batch_size": 4, "seed": 0}, "bat-lab", True)
+    assert "error" not in out, out.get("traceback")
+    problem = load_problem("bat-lab", quick=True)
+    design = dict(out["best_design"])
+    control = {"theta_sp": design.pop("theta_sp")}
+    assert set(design) == {"x_cm_offset", "area_h"}
+    assert out["true_cost"] == problem.true_cost(design, control)
+    assert out["regret"] == pytest.approx(out["true_cost"] - problem.optimum_cost)

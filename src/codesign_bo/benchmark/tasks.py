@@ -94,12 +94,21 @@ def metrics_of(result: Any, problem: Any, joint: bool, *, windows: int = 0) -> d
     j_star = problem.optimum_cost
     true_costs: dict[str, float | None] = {}
 
+    plant_names: list[str] = []
+
     def truth_of(design: Any, control: Any) -> float | None:
-        if design is None or control is None:
+        if design is None:
             return None
-        key = repr((sorted(dict(design).items()), sorted(dict(control).items())))
+        design, control = dict(design), dict(control or {})
+        if joint:  # a joint run's design carries its setting: split it off (the truth's form)
+            if not plant_names:
+                plant_names.extend(problem.plant().plant_space.names)
+            control.update({k: design.pop(k) for k in list(design) if k not in plant_names})
+        if not control:
+            return None
+        key = repr((sorted(design.items()), sorted(control.items())))
         if key not in true_costs:
-            true_costs[key] = problem.true_cost(dict(design), dict(control))
+            true_costs[key] = problem.true_cost(design, control)
         return true_costs[key]
 
     params = problem.cost_parameters(joint)
