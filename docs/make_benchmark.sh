@@ -3,9 +3,10 @@
 # recommendation.txt/.json) on the BAT: every strategy at the batch sizes it is benchmarked at
 # (local penalization 1, 3, 4 and 8; doe-es 9; qlognei, thompson, joint-qlognei and random 4)
 # with seeds 0-49, so every cell has 50 seeds; then docs/benchmark-lab/ on the virtual water
-# channel (bat-lab, default profile, noise-aware loops): lab-only local penalization, qLogNEI and
-# the paper's baseline doe-es (9 designs per batch) against the two simulation-informed
-# strategies, 4 designs per batch, seeds 0-49 (LAB_SEEDS).
+# channel (bat-lab, default profile, noise-aware loops): the lab-only strategies (local
+# penalization, qLogNEI, Thompson sampling, joint qLogNEI and random search with 4 designs per
+# batch, the paper's baseline doe-es with 9) and the two simulation-informed strategies (4 per
+# batch), seeds 0-49 (LAB_SEEDS).
 #
 #   sh docs/make_benchmark.sh [OUT]                 # a process pool of WORKERS (default 2)
 #   DASK_ADDRESS=host:8786 sh docs/make_benchmark.sh # the tasks on a Dask cluster
@@ -27,6 +28,6 @@ codesign-bo recommend --results "$OUT" | tee "$OUT/recommendation.txt"
 LAB=${LAB_OUT:-docs/benchmark-lab}
 # shellcheck disable=SC2086
 codesign-bo benchmark --plant bat-lab \
-    --strategies local-penalization,qlognei,doe-es,sim-informed,sim-transfer \
+    --strategies local-penalization,qlognei,thompson,joint-qlognei,random,doe-es,sim-informed,sim-transfer \
     --batch-sizes 4 --seeds "${LAB_SEEDS:-0-49}" $RUN --out "$LAB" --resume
 codesign-bo recommend --results "$LAB" | tee "$LAB/recommendation.txt"
