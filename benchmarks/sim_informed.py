@@ -252,8 +252,8 @@ def paired(results: dict[str, Any], arm: str, other: str) -> dict[str, Any] | No
     """``arm`` against ``other`` seed by seed, with the benchmark's sign test
     (:func:`codesign_bo.benchmark.statistics.paired`): regret at the stop on the rig's true
     cost (a recommendation that does not fly counts as the higher) and prototypes built."""
+    from codesign_bo.benchmark.statistics import ALPHA, seeds_to_decide
     from codesign_bo.benchmark.statistics import paired as sign_test
-    from codesign_bo.benchmark.statistics import seeds_to_decide
 
     runs = [r for r in results.get("runs", []) if "error" not in r]
     mine = [r for r in runs if r["arm"] == arm]
@@ -274,8 +274,9 @@ def paired(results: dict[str, Any], arm: str, other: str) -> dict[str, Any] | No
         "regret_lower": regret["lower"],
         "regret_higher": regret["higher"],
         "regret_sign_test_p": regret["p"],
-        # seeds for power 0.8 at p < 0.05 if the observed share held (None: no number would)
-        "regret_seeds_to_decide": None if regret["p"] < 0.05 else seeds_to_decide(regret),
+        "regret_decided": regret["p"] < ALPHA,
+        # seeds for power 0.8 at p < ALPHA if the observed share held (None: no number would)
+        "regret_seeds_to_decide": seeds_to_decide(regret),
         "prototypes_fewer": built["lower"],
         "prototypes_more": built["higher"],
         "prototypes_sign_test_p": built["p"],
@@ -334,11 +335,10 @@ def table(results: dict[str, Any]) -> str:
         ]
         for p in pairs:
             need = p["regret_seeds_to_decide"]
-            need = (
-                "decided"
-                if p["regret_sign_test_p"] < 0.05
-                else ("none would" if need is None else f"about {need}")
-            )
+            if p["regret_decided"]:
+                need = "decided"
+            else:
+                need = "none would" if need is None else f"about {need}"
             lines.append(
                 f"| {p['other']} | {p['seeds']} | {p['regret_lower']} / {p['regret_higher']} "
                 f"({p['regret_sign_test_p']:.3g}) | {need} | {p['prototypes_fewer']} / "

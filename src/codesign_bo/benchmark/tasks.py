@@ -94,15 +94,14 @@ def metrics_of(result: Any, problem: Any, joint: bool, *, windows: int = 0) -> d
     j_star = problem.optimum_cost
     true_costs: dict[str, float | None] = {}
 
-    plant_names: list[str] = []
+    # a joint run's design carries its setting: the truth takes it apart from the plant's
+    plant_names = problem.plant().plant_space.names if joint and problem.has_true_cost else ()
 
     def truth_of(design: Any, control: Any) -> float | None:
         if design is None:
             return None
         design, control = dict(design), dict(control or {})
-        if joint:  # a joint run's design carries its setting: split it off (the truth's form)
-            if not plant_names:
-                plant_names.extend(problem.plant().plant_space.names)
+        if plant_names:
             control.update({k: design.pop(k) for k in list(design) if k not in plant_names})
         if not control:
             return None

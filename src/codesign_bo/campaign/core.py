@@ -41,7 +41,6 @@ import json
 import math
 import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -55,6 +54,7 @@ from ..journal import Asked, Journal, abandoned
 from ..locking import OutputLock
 from ..nested.inner import skipped
 from ..nested.protocols import Session, WindowResult
+from ..nested.simulation import RIG_CONVERGENCE_N, rig_convergence
 from ..settings import upgrade_mapping
 from ..store import EvaluationRecord, Store, TransitionError, Window
 from .names import check_name, shown
@@ -318,12 +318,12 @@ class Campaign:
         rows = books_of(self).rows()
         if not rows:
             return {}
-        n = 1 if self.spec.simulator is None else self.spec.simulator.convergence_n
+        sim = self.spec.simulator
+        n = RIG_CONVERGENCE_N if sim is None else sim.convergence_n
         return {
             "simulated": rows,
             "source_model": self.source_model,
-            # Eq. 24's n on the rig with simulated data (SimulatorSettings.convergence_n)
-            "convergence": replace(self.spec.convergence, n=n),
+            "convergence": rig_convergence(self.spec.convergence, n),  # Eq. 24's n on the rig
         }
 
     def require_simulator(self) -> Any:

@@ -58,6 +58,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..errors import InvalidInputError
 from ..nested.simulation import (
+    RIG_CONVERGENCE_N,
     SimulatorBooks,
     check_simulator,
     simulated_designs,
@@ -100,7 +101,7 @@ class SimulatorSpec:
     designs: int = 12
     model: str = "ar1"
     warm_start: bool = True
-    convergence_n: int = 1
+    convergence_n: int = RIG_CONVERGENCE_N
 
     @classmethod
     def from_value(cls, value: Any, name: str, default: Any) -> SimulatorSpec | None:
@@ -145,7 +146,7 @@ class SimulatorSpec:
         warm = value.get("warm_start", True)
         if not isinstance(warm, bool):
             raise InvalidInputError(f"{name}.warm_start", f"must be true or false, got {warm!r}")
-        n = value.get("convergence_n", 1)
+        n = value.get("convergence_n", RIG_CONVERGENCE_N)
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise InvalidInputError(f"{name}.convergence_n", f"must be an integer >= 1, got {n!r}")
         spec = cls(plant, tuple(sorted(settings.items())), designs, model, warm, n)
@@ -171,7 +172,7 @@ class SimulatorSpec:
         if self.settings:
             out["settings"] = dict(self.settings)
         out |= {"designs": self.designs, "model": self.model, "warm_start": self.warm_start}
-        if self.convergence_n != 1:  # a campaign stored before the key is identified as before
+        if self.convergence_n != RIG_CONVERGENCE_N:  # stored before the key: identified as before
             out["convergence_n"] = self.convergence_n
         return out
 

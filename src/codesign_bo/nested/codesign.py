@@ -40,7 +40,7 @@ from ..vocabulary import EvaluationState
 from .inner import inner_tuner
 from .lifecycle import check_stored_run, plant_settings, run_resources
 from .protocols import InnerTuner, OuterOptimizer, Plant
-from .simulation import SimulatorBooks, check_simulator
+from .simulation import SimulatorBooks, check_simulator, rig_convergence
 from .strategies import Strategy, get_strategy
 from .windows import WindowSchedule
 
@@ -336,10 +336,10 @@ class NestedCoDesign:
                     n_initial=1,
                     convergence=replace(self.settings.convergence, max_iterations=1),
                 )
-            elif sim.convergence_n is not None:  # Eq. 24's n on the rig (SimulatorSettings)
+            else:  # Eq. 24's n on the rig (SimulatorSettings.convergence_n)
                 self.settings = replace(
                     self.settings,
-                    convergence=replace(self.settings.convergence, n=sim.convergence_n),
+                    convergence=rig_convergence(self.settings.convergence, sim.convergence_n),
                 )
         if not callable(getattr(plant, "start", None)):
             raise InvalidInputError(

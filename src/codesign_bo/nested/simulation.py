@@ -30,20 +30,40 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
 
 from ..errors import InvalidInputError
 from ..space import Space
 from ..store.records import Window
 
+if TYPE_CHECKING:  # pragma: no cover
+    from ..bo.stopping import ConvergenceRule
+
 __all__ = [
+    "RIG_CONVERGENCE_N",
     "SimulatorSettings",
     "check_simulator",
+    "rig_convergence",
     "evaluate_with_simulator",
     "simulated_designs",
     "window_rows",
 ]
+
+
+#: Eq. 24's ``n`` on the rig once there are simulated data (``SimulatorSettings.convergence_n``
+#: and a campaign's ``[simulator] convergence_n`` default to it).
+RIG_CONVERGENCE_N = 1
+
+
+def rig_convergence(rule: ConvergenceRule, n: int | None) -> ConvergenceRule:
+    """The outer rule with Eq. 24's ``n`` on the rig (``None``: ``rule`` as it is).
+
+    >>> from codesign_bo.bo.stopping import OUTER_CONVERGENCE
+    >>> rig_convergence(OUTER_CONVERGENCE, 1).n, rig_convergence(OUTER_CONVERGENCE, None).n
+    (1, 2)
+    """
+    return rule if n is None else replace(rule, n=n)
 
 
 @dataclass(frozen=True)
@@ -67,7 +87,7 @@ class SimulatorSettings:
     model: str = "ar1"
     warm_start: bool = True
     transfer: bool = False
-    convergence_n: int | None = 1
+    convergence_n: int | None = RIG_CONVERGENCE_N
 
     def __post_init__(self) -> None:
         from ..bo.optimizer import SOURCE_MODEL_NAMES as SOURCE_MODELS
