@@ -303,7 +303,9 @@ def fit_multisource(
     (may be empty); ``Yvar``: the rig's known noise variances (or None: learned, or
     ``noise_free``).  The simulator surface is fitted noise-free by default (a deterministic
     simulator).  Returns a :class:`MultiSourceGP` whose ``info`` holds ``rho``, the model's
-    name, the two fits' hyperparameters and the AR1 profile likelihood.
+    name, the two fits' hyperparameters and the AR1 profile likelihood.  The same data give
+    the same (kept) model: the fit is deterministic in them (a fit that fails is restarted at
+    random points; call it inside :func:`torch.random.fork_rng` with a seed for those).
     """
     if model not in SOURCE_MODELS:
         raise InvalidInputError(
@@ -311,6 +313,38 @@ def fit_multisource(
         )
     if X_sim.ndim != 2 or X_sim.shape[0] == 0:
         raise InvalidInputError("simulated", "needs at least one simulated point")
+    # the next batch and the posterior best after an iteration ask for the same fit (and a
+    # rebuilt optimizer asks again): kept per data set, as the simulator surface is
+    key = b"|".join(
+        [
+            t.numpy().tobytes()
+            for t in (X_sim, R_sim, X_rig, R_rig) + (() if Yvar is None else (Yvar,))
+        ]
+        + [model.encode(), kernel.encode(), bytes([noise_free, sim_noise_free, Yvar is None])]
+    )
+    if key not in _FITS:
+        if len(_FITS) > 32:
+            _FITS.pop(next(iter(_FITS)))
+        _FITS[key] = _fit_multisource(
+            X_sim, R_sim, X_rig, R_rig, model, kernel, noise_free, Yvar, sim_noise_free
+        )
+    return _FITS[key]
+
+
+_FITS: dict[bytes, MultiSourceGP] = {}
+
+
+def _fit_multisource(
+    X_sim: Tensor,
+    R_sim: Tensor,
+    X_rig: Tensor,
+    R_rig: Tensor,
+    model: str,
+    kernel: Kernel,
+    noise_free: bool,
+    Yvar: Tensor | None,
+    sim_noise_free: bool,
+) -> MultiSourceGP:
     sim = _simulator_surface(X_sim, R_sim, kernel, sim_noise_free)
     info: dict[str, Any] = {
         "model": model,

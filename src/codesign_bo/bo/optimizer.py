@@ -76,6 +76,9 @@ _ASK_LOCK = threading.RLock()
 #: The batch rules of :mod:`.batch` (``batch_rule=``); local penalization is the paper's.
 BATCH_RULE_NAMES = ("local-penalization", "qlognei", "thompson", "random")
 
+#: The posteriors a best design may be taken on with simulated rows (``best_on=``), the
+#: default first.
+BEST_ON = ("multi-source", "rig")
 #: The multi-source models of :mod:`.multisource` (``source_model=``), the default first.
 SOURCE_MODEL_NAMES = ("ar1", "prior-mean")
 
@@ -241,6 +244,11 @@ class BatchBayesianOptimizer(OuterBooks):
     source_model:
         The multi-source model: ``"ar1"`` (default; ``rho`` fitted) or ``"prior-mean"``
         (the simulator surface as the prior mean, ``rho = 1``).
+    best_on:
+        With ``simulated`` rows and ``noise_aware``: the posterior the best design (and so
+        Eq. 24 and :meth:`predict`) is taken on, ``"multi-source"`` (default: the model the
+        batches are chosen on) or ``"rig"`` (a GP of the told costs alone; the warm-started
+        inner loop's choice, whose windows are many raw samples of a 1-D curve).
     torch_threads:
         Intra-op threads torch (and NumPy's and SciPy's BLAS) may use while a batch is chosen.
         The GP systems here are tiny, so threads only add synchronization; on a loaded 2-core
@@ -292,6 +300,7 @@ class BatchBayesianOptimizer(OuterBooks):
         noise_aware: bool = False,
         simulated: Sequence[Mapping[str, Any]] | None = None,
         source_model: str = "ar1",
+        best_on: str = "multi-source",
     ) -> None:
         if not isinstance(space, Space):
             raise InvalidInputError("space", f"expected a Space, got {type(space).__name__}")
@@ -348,6 +357,11 @@ class BatchBayesianOptimizer(OuterBooks):
                 f"must be one of {', '.join(SOURCE_MODEL_NAMES)}, got {source_model!r}",
             )
         self.source_model = source_model
+        if best_on not in BEST_ON:
+            raise InvalidInputError(
+                "best_on", f"must be one of {', '.join(BEST_ON)}, got {best_on!r}"
+            )
+        self.best_on = best_on
         self.simulated = self._check_simulated(simulated)
         self._exact_first: dict[str, float] | None = None
         self._evals: list[Evaluation] = []
@@ -587,6 +601,8 @@ class BatchBayesianOptimizer(OuterBooks):
         if not complete:
             raise StateError("no cost has been told yet, so there is no best design")
         failed = [e for e in evals if e.state == EvaluationState.FAILED]
+        if self.simulated and self.best_on == "multi-source":
+            return self._multisource_estimate(complete, failed, upto)
         batches = self._batches if upto is None else self._batches[: upto + 1]
         prev = next((b.gp for b in reversed(batches) if b.gp), None)
         with _ASK_LOCK, _lik.blas_threads(self.torch_threads):
@@ -615,9 +631,71 @@ class BatchBayesianOptimizer(OuterBooks):
         )
         return self._best[key]
 
+    def _multisource_fit(self, complete, failed, seed: int):
+        """The multi-source model on the simulated rows and these rig evaluations (the one
+        the batch after them is chosen on; kept per data set by ``fit_multisource``)."""
+        Xs = self._unit([r["design"] for r in self.simulated])
+        Rs = -torch.tensor([r["cost"] for r in self.simulated], dtype=torch.float64)
+        with torch.random.fork_rng():
+            torch.manual_seed(seed)
+            if complete:
+                # a prototype that did not fly: the rig at its worst there, also under the
+                # feasibility weight (else the simulator's optimism there is never corrected)
+                X, R, Yvar = self._training_data(
+                    complete, failed, impute_failed=self.failures != "exclude"
+                )
+            else:
+                X, R, Yvar = Xs[:0], Rs[:0], None
+            model = _ms.fit_multisource(
+                Xs,
+                Rs,
+                X,
+                R,
+                model=self.source_model,
+                kernel=self.kernel,
+                noise_free=self.noise_free,
+                Yvar=Yvar,
+            )
+        return Xs, Rs, X, R, Yvar, model
+
+    def _multisource_estimate(self, complete, failed, upto: int | None) -> PosteriorBest:
+        """The posterior best with a simulator: the built design with the lowest mean of the
+        multi-source model's rig posterior (``rho mu_sim + delta``), its standard deviation
+        there (at least the rig observations' own floor, as without a simulator)."""
+        it = self.iteration if upto is None else upto + 1
+        with _ASK_LOCK, _lik.blas_threads(self.torch_threads):
+            Xs, Rs, X, R, Yvar, model = self._multisource_fit(
+                complete, failed, _seed_for(self.seed, it)
+            )
+            key = ("multi-source", *(t.numpy().tobytes() for t in (Xs, Rs, X, R)))
+            if key in self._best:
+                return self._best[key]
+            with torch.no_grad():
+                mean, var = model.marginals(X[: len(complete)])
+            noise_sd = None
+            if Yvar is None:
+                delta = model.delta
+                scale = _ms._standardized_scale(delta)
+                noise_sd = math.sqrt(float(delta.likelihood.noise.detach().reshape(-1)[0])) * scale
+                floor = noise_sd / math.sqrt(len(R))
+            else:
+                floor = float(torch.rsqrt((1.0 / Yvar).sum()))
+        mu = mean.reshape(-1).tolist()
+        k = min(range(len(complete)), key=lambda i: (-mu[i], complete[i].id))
+        self._best[key] = PosteriorBest(
+            dict(complete[k].design),
+            -float(mu[k]),
+            max(math.sqrt(max(float(var.reshape(-1)[k]), 0.0)), floor),
+            int(complete[k].id),
+            noise_sd,
+        )
+        return self._best[key]
+
     def posterior_best(self) -> PosteriorBest:
         """The evaluated design with the lowest posterior mean of J, that mean, its standard
-        error and the learned noise level (the noise-aware best; see ``noise_aware``).
+        error and the learned noise level (the noise-aware best; see ``noise_aware``).  With
+        ``simulated`` rows the posterior is the multi-source model's rig posterior, the one
+        the batches are chosen on.
 
         Available whether or not the optimizer is noise-aware (it then fits the GP for it).
 
@@ -633,7 +711,8 @@ class BatchBayesianOptimizer(OuterBooks):
 
     def predict(self, designs: Sequence[Mapping[str, float]]) -> tuple[list[float], list[float]]:
         """Posterior mean of J and its standard deviation at ``designs``, from the GP on every
-        completed evaluation (the one :meth:`posterior_best` uses)."""
+        completed evaluation (the one :meth:`posterior_best` uses: with ``simulated`` rows,
+        the multi-source model's rig posterior)."""
         valid = [self.space.validate(d, field=f"designs[{i}]") for i, d in enumerate(designs)]
         complete = [e for e in self._evals if e.state == EvaluationState.COMPLETE]
         if not complete:
@@ -641,8 +720,14 @@ class BatchBayesianOptimizer(OuterBooks):
         failed = [e for e in self._evals if e.state == EvaluationState.FAILED]
         prev = next((b.gp for b in reversed(self._batches) if b.gp), None)
         with _ASK_LOCK, _lik.blas_threads(self.torch_threads):
-            _X, _R, model, _info, _key = self._noise_aware_fit(complete, failed, prev)
-            mean, var = self._posterior_at(model, self._unit(valid))
+            if self.simulated and self.best_on == "multi-source":
+                seed = _seed_for(self.seed, self.iteration)
+                model = self._multisource_fit(complete, failed, seed)[-1]
+                with torch.no_grad():
+                    mean, var = model.marginals(self._unit(valid))
+            else:
+                _X, _R, model, _info, _key = self._noise_aware_fit(complete, failed, prev)
+                mean, var = self._posterior_at(model, self._unit(valid))
         return [-float(m) for m in mean], [math.sqrt(max(float(v), 0.0)) for v in var]
 
     @property
@@ -678,33 +763,14 @@ class BatchBayesianOptimizer(OuterBooks):
         """
         failed = [e for e in self._evals if e.state == EvaluationState.FAILED]
         gp_info = None
-        if self.noise_aware and complete:
-            # the rig-only GP that Eq. 24 and the posterior best use (as without a simulator),
-            # fitted here so that their later fits start from it
+        if self.noise_aware and complete and self.best_on == "rig":
+            # the rig-only GP that Eq. 24 and the posterior best then use, fitted here so
+            # that their later fits start from it
             prev = next((b.gp for b in reversed(self._batches) if b.gp), None)
             gp_info = self._noise_aware_fit(complete, failed, prev)[3]
-        Xs = self._unit([r["design"] for r in self.simulated])
-        Rs = -torch.tensor([r["cost"] for r in self.simulated], dtype=torch.float64)
+        Xs, Rs, X, R, Yvar, model = self._multisource_fit(complete, failed, seed)
         with torch.random.fork_rng():
             torch.manual_seed(seed)
-            if complete:
-                # a prototype that did not fly: the rig at its worst there, also under the
-                # feasibility weight (else the simulator's optimism there is never corrected)
-                X, R, Yvar = self._training_data(
-                    complete, failed, impute_failed=self.failures != "exclude"
-                )
-            else:
-                X, R, Yvar = Xs[:0], Rs[:0], None
-            model = _ms.fit_multisource(
-                Xs,
-                Rs,
-                X,
-                R,
-                model=self.source_model,
-                kernel=self.kernel,
-                noise_free=self.noise_free,
-                Yvar=Yvar,
-            )
             self.model_ = model
             if not complete:
                 M = float(Rs.max())
@@ -858,4 +924,5 @@ class BatchBayesianOptimizer(OuterBooks):
                 if self.simulated
                 else {}
             ),
+            **({"best_on": self.best_on} if self.best_on != BEST_ON[0] else {}),
         }

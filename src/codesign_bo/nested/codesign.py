@@ -233,7 +233,8 @@ class NestedCoDesign:
         simulator is given) or ``"sim-transfer"`` (:mod:`~codesign_bo.nested.simulation`).
         Simulated evaluations are stored apart from the prototypes (runs
         ``<run_name>/simulator`` and ``<run_name>/simulator-flights``) and never counted as
-        prototypes.
+        prototypes.  Noise-aware, the best design (what the run recommends, and Eq. 24) is
+        the prototype with the lowest mean of the multi-source model's rig posterior.
     select_on_executor:
         Choose each batch on the executor too (True, default): a worker rebuilds the outer
         optimizer from its state and fits the GPs there (identical batches, see
@@ -451,11 +452,12 @@ class NestedCoDesign:
             while True:
                 todo = journal.pending()
                 if not todo:
-                    if journal.status().stop:
-                        break
-                    if self.simulator is not None:  # the simulated points so far
+                    if self.simulator is not None:  # the simulated points so far (the
+                        # posterior best of Eq. 24 and the next batch are on them)
                         journal.settings.update(self._sim.optimizer_settings(self.strategy))
                         journal.reload()
+                    if journal.status().stop:
+                        break
                     t = time.perf_counter()
                     asked = journal.ask(executor=executor if self.select_on_executor else None)
                     times["select_s"] += time.perf_counter() - t
