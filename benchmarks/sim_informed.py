@@ -35,9 +35,12 @@ from pathlib import Path
 from typing import Any
 
 #: arm: (strategy, multi-source model, Eq. 24's n on the rig with the simulator; None: the
-#: paper's 2).  The ``-n2`` arms are sim-informed as it stopped before n = 1 became its default.
+#: paper's 2[, the posterior of the recommendation: SimulatorSettings.best_on]).  The ``-n2``
+#: arms are sim-informed as it stopped before n = 1 became its default; ``ar1-ms-best``
+#: recommends (and stops) on the multi-source posterior instead of the rig-only GP.
 ARMS = {
     "ar1": ("sim-informed", "ar1", 1),  # the default
+    "ar1-ms-best": ("sim-informed", "ar1", 1, "multi-source"),
     "ar1-n2": ("sim-informed", "ar1", None),
     "prior-mean": ("sim-informed", "prior-mean", 1),
     "prior-mean-n2": ("sim-informed", "prior-mean", None),
@@ -89,8 +92,14 @@ def run_arm(arm: str, seed: int, level: str, batch_size: int, designs: int) -> d
 
     t0 = time.perf_counter()
     problem = LevelProblem(level)
-    name, model, n = ARMS[arm]
-    sim = SimulatorSettings(designs=designs, model=model, convergence_n=n) if model else None
+    name, model, n, *rest = ARMS[arm]
+    sim = (
+        SimulatorSettings(designs=designs, model=model, convergence_n=n, best_on=rest[0])
+        if model and rest
+        else SimulatorSettings(designs=designs, model=model, convergence_n=n)
+        if model
+        else None
+    )
     strategy = get_strategy(name, simulator=sim)
     codesign = NestedCoDesign(
         problem.plant(),
@@ -324,7 +333,10 @@ def table(results: dict[str, Any]) -> str:
             f"{m['within_1pct']} | {fmt(m['windows_per_flight_mean'], '{:.1f}')} | "
             f"{m['wall_time_s_mean']:.0f} s |"
         )
-    pairs = [paired(results, "ar1", o) for o in ("local-penalization", "sim-transfer", "ar1-n2")]
+    pairs = [
+        paired(results, "ar1", o)
+        for o in ("local-penalization", "sim-transfer", "ar1-n2", "ar1-ms-best")
+    ]
     pairs = [p for p in pairs if p]
     if pairs:
         lines += [
@@ -405,12 +417,14 @@ def plot(results: dict[str, Any], path: Path, level: str = "default") -> None:
         "ar1": "C2",
         "sim-transfer": "C3",
         "ar1-n2": "C4",
+        "ar1-ms-best": "C5",
     }
     labels = {
         "local-penalization": "lab-only",
         "ar1": "sim-informed (default: Eq. 24 n = 1)",
         "prior-mean": "sim-informed, prior-mean",
         "ar1-n2": "sim-informed, the paper's n = 2 (stops only)",
+        "ar1-ms-best": "sim-informed, best on the multi-source posterior",
     }
     known = [r["regret"] for r in runs if r["regret"] is not None]
     top = max(known) * 1.15 if known else 1.0

@@ -199,8 +199,14 @@ def test_commands_that_write_refuse_a_campaign_file_on_a_share(on_a_share, tmp_p
     r = runner.invoke(app, ["campaign", *argv, "--db", str(on_a_share)], input="")
     assert r.exit_code == 2 and r.stdout == "", r.output
     assert r.stderr.splitlines() == [r.stderr.strip()]
-    assert r.stderr.startswith(
-        f"error: --db: {str(on_a_share)!r} is on a network file system (nfs)"
+    # the path as given, or shortened in the middle when it is long (a deep temporary folder)
+    head, tail = r.stderr.split(" is on a network file system (nfs)", 1)
+    shown = head.removeprefix("error: --db: ").strip("'")
+    assert head.startswith("error: --db: '") and tail
+    assert shown == str(on_a_share) or (
+        "..." in shown
+        and str(on_a_share).startswith(shown.split("...")[0])
+        and str(on_a_share).endswith(shown.split("...")[-1])
     )
     assert "one lab PC" in r.stderr and "campaign backup NAME --to FILE" in r.stderr
     assert on_a_share.read_bytes() == before

@@ -233,19 +233,27 @@ def test_a_lab_only_strategy_refuses_a_simulator():
         )
 
 
-def test_the_posterior_best_with_a_simulator_is_on_the_multi_source_posterior():
-    """Noise-aware with simulated rows: the best design (and Eq. 24's estimate, and predict)
-    is the built design with the lowest mean of the multi-source model's rig posterior, the
-    model the batches are chosen on; here a lucky sample at x = 0.55 (true J 0.0625) is the
-    lowest observed cost, and the posterior best is the truly best built design, x = 0.3."""
+def test_the_posterior_best_on_the_multi_source_posterior():
+    """Noise-aware with simulated rows and ``best_on="multi-source"``: the best design (and
+    Eq. 24's estimate, and predict) is the built design with the lowest mean of the
+    multi-source model's rig posterior, the model the batches are chosen on; here a lucky
+    sample at x = 0.55 (true J 0.0625) is the lowest observed cost, and that posterior best is
+    the truly best built design, x = 0.3.  The default (``"rig"``) is the GP of the told costs
+    alone, as without a simulator."""
     space = Space({"x": (0.0, 1.0)})
     J = lambda x: (x - 0.3) ** 2  # noqa: E731 - simulator and rig alike
     sim = _simulated(J, [k / 10 for k in range(11)])
     built = [0.05, 0.3, 0.55, 0.8, 1.0]
     observed = [J(x) + e for x, e in zip(built, [0.0, 0.02, -0.05, 0.0, 0.0], strict=True)]
     assert min(zip(observed, built, strict=True))[1] == 0.55  # the luckiest sample
-    opt = BatchBayesianOptimizer(space, batch_size=2, seed=0, noise_aware=True, simulated=sim)
-    opt.tell([{"x": x} for x in built], observed, variances=[0.02**2] * 5, allow_unasked=True)
+    variances = [0.02**2] * 5
+
+    def told(**kw):
+        opt = BatchBayesianOptimizer(space, batch_size=2, seed=0, noise_aware=True, **kw)
+        opt.tell([{"x": x} for x in built], observed, variances=variances, allow_unasked=True)
+        return opt
+
+    opt = told(simulated=sim, best_on="multi-source")
     pb = opt.posterior_best()
     assert pb.design == {"x": 0.3}
     # the same model, fitted apart: its rig posterior mean is lowest there, and is the cost
@@ -253,22 +261,38 @@ def test_the_posterior_best_with_a_simulator_is_on_the_multi_source_posterior():
     Rs = -torch.tensor([r["cost"] for r in sim], dtype=torch.float64)
     Xr = torch.tensor([[x] for x in built], dtype=torch.float64)
     Rr = -torch.tensor(observed, dtype=torch.float64)
-    m = fit_multisource(Xs, Rs, Xr, Rr, model="ar1", Yvar=torch.full((5,), 0.02**2).double())
+    m = fit_multisource(Xs, Rs, Xr, Rr, model="ar1", Yvar=torch.tensor(variances).double())
     mean, var = m.marginals(Xr)
     assert int(mean.argmax()) == 1 and math.isclose(pb.cost, -float(mean[1]), rel_tol=1e-4)
-    assert math.isclose(pb.se, max(math.sqrt(float(var[1])), 0.02 / math.sqrt(5)), rel_tol=1e-4)
+    floor = 0.02 / math.sqrt(5)  # never surer than the mean of the five observations
+    assert math.isclose(pb.se, max(math.sqrt(float(var[1])), floor), rel_tol=1e-4)
     assert opt.best_per_iteration()[-1] == pb.cost  # Eq. 24 is applied to it
     mu, sd = opt.predict([{"x": 0.3}])
     assert math.isclose(mu[0], pb.cost, rel_tol=1e-9) and sd[0] > 0
-    # a rebuilt optimizer (another process) gives the same
-    again = BatchBayesianOptimizer.from_state_dict(opt.state_dict())
-    assert again.posterior_best() == pb
-    # the rig-only choice (the warm-started inner loop's) is kept apart, and named
-    rig = BatchBayesianOptimizer(
-        space, batch_size=2, seed=0, noise_aware=True, simulated=sim, best_on="rig"
-    )
-    rig.tell([{"x": x} for x in built], observed, variances=[0.02**2] * 5, allow_unasked=True)
+    again = BatchBayesianOptimizer.from_state_dict(opt.state_dict())  # another process
+    assert again.best_on == "multi-source" and again.posterior_best() == pb
+    # the default: the rig's own GP, exactly as without the simulated rows
+    rig, alone = told(simulated=sim), told()
+    assert rig.best_on == "rig" and rig.posterior_best() == alone.posterior_best()
+    assert rig.predict([{"x": 0.3}]) == alone.predict([{"x": 0.3}])
     assert rig.posterior_best().cost != pb.cost
-    assert BatchBayesianOptimizer.from_state_dict(rig.state_dict()).best_on == "rig"
     with pytest.raises(InvalidInputError, match="best_on"):
         BatchBayesianOptimizer(space, best_on="sim")
+
+
+def test_simulator_settings_name_the_recommendations_posterior():
+    from codesign_bo.nested.simulation import SimulatorBooks, SimulatorSettings
+    from codesign_bo.nested.strategies import get_strategy
+
+    assert SimulatorSettings().best_on == "rig"
+    with pytest.raises(InvalidInputError, match=r"simulator\.best_on: must be one of rig"):
+        SimulatorSettings(best_on="simulator")
+    strategy = get_strategy("sim-informed", simulator=SimulatorSettings(best_on="multi-source"))
+    books = SimulatorBooks.__new__(SimulatorBooks)
+    books.rows = list  # no simulated rows yet
+    assert books.optimizer_settings(strategy) == {
+        "simulated": [],
+        "source_model": "ar1",
+        "best_on": "multi-source",
+    }
+    assert "best_on" not in books.optimizer_settings(get_strategy("sim-informed"))

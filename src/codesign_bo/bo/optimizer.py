@@ -78,7 +78,7 @@ BATCH_RULE_NAMES = ("local-penalization", "qlognei", "thompson", "random")
 
 #: The posteriors a best design may be taken on with simulated rows (``best_on=``), the
 #: default first.
-BEST_ON = ("multi-source", "rig")
+BEST_ON = ("rig", "multi-source")
 #: The multi-source models of :mod:`.multisource` (``source_model=``), the default first.
 SOURCE_MODEL_NAMES = ("ar1", "prior-mean")
 
@@ -246,9 +246,12 @@ class BatchBayesianOptimizer(OuterBooks):
         (the simulator surface as the prior mean, ``rho = 1``).
     best_on:
         With ``simulated`` rows and ``noise_aware``: the posterior the best design (and so
-        Eq. 24 and :meth:`predict`) is taken on, ``"multi-source"`` (default: the model the
-        batches are chosen on) or ``"rig"`` (a GP of the told costs alone; the warm-started
-        inner loop's choice, whose windows are many raw samples of a 1-D curve).
+        Eq. 24 and :meth:`predict`) is taken on, ``"rig"`` (default: a GP of the told costs
+        alone, as without a simulator) or ``"multi-source"`` (the model the batches are
+        chosen on).  On ``bat-lab`` the multi-source best built more prototypes (more in 8 of
+        26 seeds, fewer in 1) for no lower regret (lower in 5, higher in 7), and recommended
+        designs that do not fly on the rig's truth in 3 against 1: the simulator's optimism
+        next to the moved stability ridge (``docs/sim-informed.md``).
     torch_threads:
         Intra-op threads torch (and NumPy's and SciPy's BLAS) may use while a batch is chosen.
         The GP systems here are tiny, so threads only add synchronization; on a loaded 2-core
@@ -300,7 +303,7 @@ class BatchBayesianOptimizer(OuterBooks):
         noise_aware: bool = False,
         simulated: Sequence[Mapping[str, Any]] | None = None,
         source_model: str = "ar1",
-        best_on: str = "multi-source",
+        best_on: str = "rig",
     ) -> None:
         if not isinstance(space, Space):
             raise InvalidInputError("space", f"expected a Space, got {type(space).__name__}")

@@ -234,7 +234,8 @@ class NestedCoDesign:
         Simulated evaluations are stored apart from the prototypes (runs
         ``<run_name>/simulator`` and ``<run_name>/simulator-flights``) and never counted as
         prototypes.  Noise-aware, the best design (what the run recommends, and Eq. 24) is
-        the prototype with the lowest mean of the multi-source model's rig posterior.
+        the prototype with the lowest posterior mean of a GP of the prototypes' costs
+        (``SimulatorSettings.best_on="multi-source"``: of the multi-source rig posterior).
     select_on_executor:
         Choose each batch on the executor too (True, default): a worker rebuilds the outer
         optimizer from its state and fits the GPs there (identical batches, see

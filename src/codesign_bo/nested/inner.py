@@ -279,8 +279,6 @@ class OnlineTuner:
             noise_aware=self.noise_aware,
             simulated=self.simulated or None,
             source_model=self.source_model,
-            # the window samples themselves are dense on the 1-D curve: its own GP
-            best_on="rig",
         )
         traces: list[WindowTrace] = []
         parts: list[tuple[float, WindowResult]] = []

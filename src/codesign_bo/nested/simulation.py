@@ -80,7 +80,10 @@ class SimulatorSettings:
     first batch already starts at the simulator's optimum, not at space-filling designs.  On
     ``bat-lab`` (``docs/sim-informed.md``) n = 1 built 0.45 of lab-only's prototypes (median, 50
     seeds) at a regret not worse; n = 2 built 1.8 times n = 1's for a regret lower in the
-    direction of every mismatch level, none decided.
+    direction of every mismatch level, none decided.  ``best_on``: the posterior the
+    recommended prototype (and Eq. 24's estimate) is taken on, ``"rig"`` (the default: a GP
+    of the prototypes' costs alone) or ``"multi-source"`` (the model the batches are chosen
+    on; measured worse on ``bat-lab``: see ``BatchBayesianOptimizer``'s ``best_on``).
     """
 
     designs: int = 12
@@ -88,9 +91,16 @@ class SimulatorSettings:
     warm_start: bool = True
     transfer: bool = False
     convergence_n: int | None = RIG_CONVERGENCE_N
+    best_on: str = "rig"
 
     def __post_init__(self) -> None:
+        from ..bo.optimizer import BEST_ON
         from ..bo.optimizer import SOURCE_MODEL_NAMES as SOURCE_MODELS
+
+        if self.best_on not in BEST_ON:
+            raise InvalidInputError(
+                "simulator.best_on", f"must be one of {', '.join(BEST_ON)}, got {self.best_on!r}"
+            )
 
         if isinstance(self.designs, bool) or not isinstance(self.designs, int) or self.designs < 1:
             raise InvalidInputError(
@@ -325,8 +335,12 @@ class SimulatorBooks:
         ]
 
     def optimizer_settings(self, strategy: Any) -> dict[str, Any]:
-        """The outer optimizer's ``simulated`` and ``source_model`` settings."""
-        return {"simulated": self.rows(), "source_model": strategy.simulator.model}
+        """The outer optimizer's ``simulated``, ``source_model`` and ``best_on`` settings."""
+        sim = strategy.simulator
+        out = {"simulated": self.rows(), "source_model": sim.model}
+        if sim.best_on != "rig":
+            out["best_on"] = sim.best_on
+        return out
 
     def summary(self) -> dict[str, Any]:
         """How many simulated evaluations there are, and their compute time."""
