@@ -5,8 +5,8 @@
 # with seeds 0-49, so every cell has 50 seeds; then docs/benchmark-lab/ on the virtual water
 # channel (bat-lab, default profile, noise-aware loops): the lab-only strategies (local
 # penalization, qLogNEI, Thompson sampling, joint qLogNEI and random search with 4 designs per
-# batch, the paper's baseline doe-es with 9) and the two simulation-informed strategies (4 per
-# batch), seeds 0-49 (LAB_SEEDS).
+# batch, local penalization also with 1, 3 and 8, the paper's baseline doe-es with 9) and the
+# two simulation-informed strategies (4 per batch), seeds 0-49 (LAB_SEEDS).
 #
 #   sh docs/make_benchmark.sh [OUT]                 # a process pool of WORKERS (default 2)
 #   DASK_ADDRESS=host:8786 sh docs/make_benchmark.sh # the tasks on a Dask cluster
@@ -30,4 +30,7 @@ LAB=${LAB_OUT:-docs/benchmark-lab}
 codesign-bo benchmark --plant bat-lab \
     --strategies local-penalization,qlognei,thompson,joint-qlognei,random,doe-es,sim-informed,sim-transfer \
     --batch-sizes 4 --seeds "${LAB_SEEDS:-0-49}" $RUN --out "$LAB" --resume
+# shellcheck disable=SC2086
+codesign-bo benchmark --plant bat-lab --strategies local-penalization \
+    --batch-sizes 1,3,8 --seeds "${LAB_SEEDS:-0-49}" $RUN --out "$LAB" --resume
 codesign-bo recommend --results "$LAB" | tee "$LAB/recommendation.txt"
