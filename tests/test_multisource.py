@@ -296,3 +296,23 @@ def test_simulator_settings_name_the_recommendations_posterior():
         "best_on": "multi-source",
     }
     assert "best_on" not in books.optimizer_settings(get_strategy("sim-informed"))
+
+
+def test_multi_source_fits_are_kept_least_recently_used_last(monkeypatch):
+    """A fit asked for again (Eq. 24's estimates after each iteration) outlives fits asked for
+    once (an inner flight's windows), so a long run does not refit its earlier iterations."""
+    from codesign_bo.bo import multisource as ms
+
+    calls = []
+    monkeypatch.setattr(ms, "_FITS", {})
+    monkeypatch.setattr(ms, "_FITS_KEPT", 3)
+    monkeypatch.setattr(ms, "_fit_multisource", lambda *a: calls.append(a) or object())
+    Xs = torch.zeros(2, 1, dtype=torch.float64)
+    fit = lambda v: ms.fit_multisource(Xs, torch.tensor([0.0, v]).double(), Xs[:0], Xs[:0, 0])  # noqa: E731
+    first = fit(1.0)
+    for v in (2.0, 3.0, 4.0, 5.0):
+        assert fit(1.0) is first  # asked again at every check: kept
+        fit(v)  # asked once
+    assert len(calls) == 5 and fit(1.0) is first and len(ms._FITS) == 3
+    fit(2.0)  # dropped long ago: fitted anew
+    assert len(calls) == 6

@@ -322,8 +322,10 @@ def fit_multisource(
         ]
         + [model.encode(), kernel.encode(), bytes([noise_free, sim_noise_free, Yvar is None])]
     )
-    if key not in _FITS:
-        if len(_FITS) > 32:
+    if key in _FITS:  # least recently used last: a run's earlier fits, asked again at every
+        _FITS[key] = _FITS.pop(key)  # Eq. 24 check, outlive the many of its inner flights
+    else:
+        if len(_FITS) >= _FITS_KEPT:
             _FITS.pop(next(iter(_FITS)))
         _FITS[key] = _fit_multisource(
             X_sim, R_sim, X_rig, R_rig, model, kernel, noise_free, Yvar, sim_noise_free
@@ -332,6 +334,8 @@ def fit_multisource(
 
 
 _FITS: dict[bytes, MultiSourceGP] = {}
+#: multi-source fits kept (least recently used dropped first)
+_FITS_KEPT = 64
 
 
 def _fit_multisource(
