@@ -316,3 +316,31 @@ def test_multi_source_fits_are_kept_least_recently_used_last(monkeypatch):
     assert len(calls) == 5 and fit(1.0) is first and len(ms._FITS) == 3
     fit(2.0)  # dropped long ago: fitted anew
     assert len(calls) == 6
+
+
+@pytest.mark.parametrize("simulated", [False, True])
+def test_noise_aware_eq24_from_its_last_estimates_equals_it_from_all(simulated):
+    """status() computes only the last n + 1 posterior bests Eq. 24 reads; its verdict is the
+    rule's on the whole sequence (best_per_iteration), with and without simulated rows."""
+    import numpy as np
+
+    from codesign_bo.bo.stopping import ConvergenceRule
+
+    space = Space({"x": (0.0, 1.0)})
+    rng = np.random.default_rng(3)
+    J = lambda x: (x - 0.3) ** 2  # noqa: E731
+    kw = {"simulated": _simulated(J, [0.0, 0.25, 0.5, 0.75, 1.0]), "best_on": "multi-source"}
+    rule = ConvergenceRule(epsilon=0.5, n=1, relative=True, max_iterations=30)
+    opt = BatchBayesianOptimizer(
+        space, batch_size=2, seed=1, noise_aware=True, convergence=rule, **(kw if simulated else {})
+    )
+    for _ in range(4):
+        batch = opt.ask()
+        opt.tell(
+            batch,
+            [J(d["x"]) + 0.01 * rng.standard_normal() for d in batch],
+            variances=[1e-4] * len(batch),
+        )
+        full = opt.best_per_iteration()
+        se = opt.posterior_best().se
+        assert opt.status() == rule.check(full, n_evaluations=opt.n_complete, standard_error=se)

@@ -408,8 +408,13 @@ class BatchBayesianOptimizer(OuterBooks):
         seq: list[float] = []
         se = None
         if self.noise_aware:
-            estimates = self._estimates_per_iteration()
-            seq = [pb.cost for pb in estimates]
+            # Eq. 24 reads the last n + 1 estimates (and how many there are): only those are
+            # computed (each is a GP fit, and with best_on="multi-source" every new simulated
+            # flight changes the data of all of them)
+            groups = self._measured_iterations()
+            tail = groups[-(self.convergence.n + 1) :]
+            estimates = [self._estimate(evs[0].iteration) for evs in tail]
+            seq = [math.nan] * (len(groups) - len(tail)) + [pb.cost for pb in estimates]
             se = estimates[-1].se if estimates else None
         else:
             for costs in finished:
@@ -749,13 +754,17 @@ class BatchBayesianOptimizer(OuterBooks):
             return super().best_per_iteration()
         return [pb.cost for pb in self._estimates_per_iteration()]
 
-    def _estimates_per_iteration(self) -> list[PosteriorBest]:
-        """The posterior best with the data up to each finished iteration with a result."""
+    def _measured_iterations(self) -> list[list[Evaluation]]:
+        """The evaluations of each finished iteration with a result."""
         return [
-            self._estimate(evs[0].iteration)
+            evs
             for evs in self._finished_evaluations()
             if any(e.state == EvaluationState.COMPLETE for e in evs)
         ]
+
+    def _estimates_per_iteration(self) -> list[PosteriorBest]:
+        """The posterior best with the data up to each finished iteration with a result."""
+        return [self._estimate(evs[0].iteration) for evs in self._measured_iterations()]
 
     def _multisource_batch(self, n, complete, extra, seed, iteration):
         """A batch chosen on the rig's posterior of the multi-source model (``simulated``).
