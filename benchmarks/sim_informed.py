@@ -93,10 +93,9 @@ def run_arm(arm: str, seed: int, level: str, batch_size: int, designs: int) -> d
     t0 = time.perf_counter()
     problem = LevelProblem(level)
     name, model, n, *rest = ARMS[arm]
+    best_on = {"best_on": rest[0]} if rest else {}
     sim = (
-        SimulatorSettings(designs=designs, model=model, convergence_n=n, best_on=rest[0])
-        if model and rest
-        else SimulatorSettings(designs=designs, model=model, convergence_n=n)
+        SimulatorSettings(designs=designs, model=model, convergence_n=n, **best_on)
         if model
         else None
     )

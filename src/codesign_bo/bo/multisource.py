@@ -189,11 +189,20 @@ def _simulator_surface(X: Tensor, R: Tensor, kernel: Kernel, noise_free: bool) -
     key = b"|".join(
         [X.numpy().tobytes(), R.numpy().tobytes(), kernel.encode(), bytes([noise_free])]
     )
-    if key not in _SURFACES:
-        if len(_SURFACES) > 32:
-            _SURFACES.pop(next(iter(_SURFACES)))
-        _SURFACES[key] = fit_gp(X, R, kernel=kernel, noise_free=noise_free)
-    return _SURFACES[key]
+    return _kept(_SURFACES, key, lambda: fit_gp(X, R, kernel=kernel, noise_free=noise_free))
+
+
+def _kept(cache: dict[bytes, Any], key: bytes, fit: Any) -> Any:
+    """``cache[key]``, fitted by ``fit()`` when missing; the least recently used of
+    :data:`_FITS_KEPT` dropped first (a run's earlier fits, asked again, outlive the many
+    fits of its inner flights)."""
+    if key in cache:
+        cache[key] = cache.pop(key)
+    else:
+        if len(cache) >= _FITS_KEPT:
+            cache.pop(next(iter(cache)))
+        cache[key] = fit()
+    return cache[key]
 
 
 def _standardized_scale(model: Model) -> float:
@@ -322,19 +331,17 @@ def fit_multisource(
         ]
         + [model.encode(), kernel.encode(), bytes([noise_free, sim_noise_free, Yvar is None])]
     )
-    if key in _FITS:  # least recently used last: a run's earlier fits, asked again at every
-        _FITS[key] = _FITS.pop(key)  # Eq. 24 check, outlive the many of its inner flights
-    else:
-        if len(_FITS) >= _FITS_KEPT:
-            _FITS.pop(next(iter(_FITS)))
-        _FITS[key] = _fit_multisource(
+    return _kept(
+        _FITS,
+        key,
+        lambda: _fit_multisource(
             X_sim, R_sim, X_rig, R_rig, model, kernel, noise_free, Yvar, sim_noise_free
-        )
-    return _FITS[key]
+        ),
+    )
 
 
 _FITS: dict[bytes, MultiSourceGP] = {}
-#: multi-source fits kept (least recently used dropped first)
+#: fits kept per cache (simulator surfaces, multi-source models)
 _FITS_KEPT = 64
 
 

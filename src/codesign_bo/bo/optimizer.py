@@ -170,6 +170,36 @@ class PosteriorBest:
     noise_sd: float | None = None
 
 
+def _noise(model: Any, Yvar: Any, n: int) -> tuple[float | None, float]:
+    """The observation noise's standard deviation a GP learned (cost units; None when it is
+    given per observation, ``Yvar``) and the floor of a posterior best's standard error: the
+    standard error the mean of all ``n`` noisy observations would have."""
+    if Yvar is None:
+        tf = getattr(model, "outcome_transform", None)
+        scale = float(tf.stdvs.reshape(())) if tf is not None else 1.0
+        noise_sd = math.sqrt(float(model.likelihood.noise.detach().reshape(-1)[0])) * scale
+        return noise_sd, noise_sd / math.sqrt(n)
+    return None, float(torch.rsqrt((1.0 / Yvar).sum()))
+
+
+def _lowest_mean(
+    complete: Sequence[Evaluation], mean: Any, var: Any, noise_sd: float | None, floor: float
+) -> PosteriorBest:
+    """The evaluation with the lowest posterior mean of J (highest of R = -J), ties to the
+    first told."""
+    mu = mean.reshape(-1).tolist()
+    k = min(range(len(complete)), key=lambda i: (-mu[i], complete[i].id))
+    return PosteriorBest(
+        dict(complete[k].design),
+        -float(mu[k]),
+        # never surer than the mean of all the noisy observations would be: a GP whose
+        # fitted output scale went to zero reports a posterior variance of about nothing
+        max(math.sqrt(max(float(var.reshape(-1)[k]), 0.0)), floor),
+        int(complete[k].id),
+        noise_sd,
+    )
+
+
 def _remote_ask(
     state: Mapping[str, Any], n: int | None, pending: list[dict[str, float]]
 ) -> tuple[list[dict[str, float]], dict[str, Any]]:
@@ -618,25 +648,8 @@ class BatchBayesianOptimizer(OuterBooks):
             if key in self._best:
                 return self._best[key]
             mean, var = self._posterior_at(model, X[: len(complete)])
-            noise_sd = None
-            if not _given_noise(model):
-                scale = float(model.outcome_transform.stdvs.reshape(()))
-                noise_sd = math.sqrt(float(model.likelihood.noise.detach().reshape(-1)[0])) * scale
-                floor = noise_sd / math.sqrt(len(_R))
-            else:
-                Yvar = self._training_data(complete, failed)[2]
-                floor = float(torch.rsqrt((1.0 / Yvar).sum()))
-        mu = mean.tolist()
-        k = min(range(len(complete)), key=lambda i: (-mu[i], complete[i].id))
-        self._best[key] = PosteriorBest(
-            dict(complete[k].design),
-            -float(mu[k]),
-            # never surer than the mean of all the noisy observations would be: a GP whose
-            # fitted output scale went to zero reports a posterior variance of about nothing
-            max(math.sqrt(max(float(var[k]), 0.0)), floor),
-            int(complete[k].id),
-            noise_sd,
-        )
+            Yvar = self._training_data(complete, failed)[2] if _given_noise(model) else None
+            self._best[key] = _lowest_mean(complete, mean, var, *_noise(model, Yvar, len(_R)))
         return self._best[key]
 
     def _multisource_fit(self, complete, failed, seed: int):
@@ -680,30 +693,15 @@ class BatchBayesianOptimizer(OuterBooks):
                 return self._best[key]
             with torch.no_grad():
                 mean, var = model.marginals(X[: len(complete)])
-            noise_sd = None
-            if Yvar is None:
-                delta = model.delta
-                scale = _ms._standardized_scale(delta)
-                noise_sd = math.sqrt(float(delta.likelihood.noise.detach().reshape(-1)[0])) * scale
-                floor = noise_sd / math.sqrt(len(R))
-            else:
-                floor = float(torch.rsqrt((1.0 / Yvar).sum()))
-        mu = mean.reshape(-1).tolist()
-        k = min(range(len(complete)), key=lambda i: (-mu[i], complete[i].id))
-        self._best[key] = PosteriorBest(
-            dict(complete[k].design),
-            -float(mu[k]),
-            max(math.sqrt(max(float(var.reshape(-1)[k]), 0.0)), floor),
-            int(complete[k].id),
-            noise_sd,
-        )
+            noise = _noise(model.delta, Yvar, len(R))  # the rig's noise: the discrepancy GP's
+            self._best[key] = _lowest_mean(complete, mean, var, *noise)
         return self._best[key]
 
     def posterior_best(self) -> PosteriorBest:
         """The evaluated design with the lowest posterior mean of J, that mean, its standard
         error and the learned noise level (the noise-aware best; see ``noise_aware``).  With
-        ``simulated`` rows the posterior is the multi-source model's rig posterior, the one
-        the batches are chosen on.
+        ``simulated`` rows and ``best_on="multi-source"`` the posterior is the multi-source
+        model's rig posterior, the one the batches are chosen on.
 
         Available whether or not the optimizer is noise-aware (it then fits the GP for it).
 
@@ -719,8 +717,8 @@ class BatchBayesianOptimizer(OuterBooks):
 
     def predict(self, designs: Sequence[Mapping[str, float]]) -> tuple[list[float], list[float]]:
         """Posterior mean of J and its standard deviation at ``designs``, from the GP on every
-        completed evaluation (the one :meth:`posterior_best` uses: with ``simulated`` rows,
-        the multi-source model's rig posterior)."""
+        completed evaluation (the one :meth:`posterior_best` uses: with ``simulated`` rows and
+        ``best_on="multi-source"``, the multi-source model's rig posterior)."""
         valid = [self.space.validate(d, field=f"designs[{i}]") for i, d in enumerate(designs)]
         complete = [e for e in self._evals if e.state == EvaluationState.COMPLETE]
         if not complete:
