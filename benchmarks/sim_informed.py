@@ -35,12 +35,17 @@ from pathlib import Path
 from typing import Any
 
 #: arm: (strategy, multi-source model, Eq. 24's n on the rig with the simulator; None: the
-#: paper's 2[, the posterior of the recommendation: SimulatorSettings.best_on]).  The ``-n2``
-#: arms are sim-informed as it stopped before n = 1 became its default; ``ar1-ms-best``
-#: recommends (and stops) on the multi-source posterior instead of the rig-only GP.
+#: paper's 2[, the posterior of the recommendation: SimulatorSettings.best_on[, what is
+#: simulated first: SimulatorSettings.phase[, SimulatorSettings.warm_epsilon]]]).  The ``-n2`` arms are sim-informed as it
+#: stopped before n = 1 became its default; ``ar1-ms-best`` recommends (and stops) on the
+#: multi-source posterior instead of the rig-only GP; ``ar1-opt`` runs the paper's loop in
+#: the simulator first (its first prototype is sim-transfer's); ``ar1-eps01`` stops each
+#: warm-started rig flight at a relative tolerance of 1 % (SimulatorSettings.warm_epsilon).
 ARMS = {
     "ar1": ("sim-informed", "ar1", 1),  # the default
     "ar1-ms-best": ("sim-informed", "ar1", 1, "multi-source"),
+    "ar1-opt": ("sim-informed", "ar1", 1, "rig", "optimize"),
+    "ar1-eps01": ("sim-informed", "ar1", 1, "rig", "space-filling", 0.01),
     "ar1-n2": ("sim-informed", "ar1", None),
     "prior-mean": ("sim-informed", "prior-mean", 1),
     "prior-mean-n2": ("sim-informed", "prior-mean", None),
@@ -93,11 +98,9 @@ def run_arm(arm: str, seed: int, level: str, batch_size: int, designs: int) -> d
     t0 = time.perf_counter()
     problem = LevelProblem(level)
     name, model, n, *rest = ARMS[arm]
-    best_on = {"best_on": rest[0]} if rest else {}
+    more = dict(zip(("best_on", "phase", "warm_epsilon"), rest, strict=False))
     sim = (
-        SimulatorSettings(designs=designs, model=model, convergence_n=n, **best_on)
-        if model
-        else None
+        SimulatorSettings(designs=designs, model=model, convergence_n=n, **more) if model else None
     )
     strategy = get_strategy(name, simulator=sim)
     codesign = NestedCoDesign(
@@ -122,10 +125,16 @@ def run_arm(arm: str, seed: int, level: str, batch_size: int, designs: int) -> d
 
 
 def fly_pair(
-    index: int, design: dict[str, float], level: str, inner_epsilon: float | None = None
+    index: int,
+    design: dict[str, float],
+    level: str,
+    inner_epsilon: float | None = None,
+    max_windows: int | None = None,
 ) -> dict[str, Any]:
     """One design flown on the rig cold and warm-started (same flight: same turbulence);
-    ``inner_epsilon``: the inner loop's relative Eq. 24 tolerance instead of the study's."""
+    ``inner_epsilon``: the inner loop's relative Eq. 24 tolerance instead of the study's;
+    ``max_windows``: the rig flights' budget of windows (the experiment cut short; the
+    simulated flight keeps the study's)."""
     import warnings
 
     warnings.filterwarnings("ignore")
@@ -144,6 +153,8 @@ def fly_pair(
             settings, inner_convergence=replace(settings.inner_convergence, epsilon=inner_epsilon)
         )
 
+    if max_windows is not None:
+        rig = replace(rig, max_windows=max_windows)
     tuner = replace(rig, noise_aware=True, confirm_window=True).inner_tuner(0, index)
     sim_tuner = replace(settings, noise_aware=False, confirm_window=False).inner_tuner(0, index)
 
@@ -169,10 +180,13 @@ def fly_pair(
             truth = lp.true_cost(design, out["best_control"])
         return {
             "windows": len(out.get("windows") or []),
+            # windows the rig crashed in (slack tether, divergence): each a relaunch
+            "crashes": sum(not w.get("success") for w in out.get("windows") or []),
             "success": bool(out.get("success")),
             "best_control": out.get("best_control"),
             "best_cost": out.get("best_cost"),
             "true_cost": truth,
+            "stop_reason": out.get("stop_reason"),
         }
 
     return {
@@ -242,6 +256,14 @@ def summarize(results: dict[str, Any]) -> dict[str, Any]:
             "ratio": statistics.fmean(warm) / statistics.fmean(cold),
             "fewer": sum(w < c for w, c in zip(warm, cold, strict=True)),
             "more": sum(w > c for w, c in zip(warm, cold, strict=True)),
+            "crashes_cold_mean": _mean_known([p["cold"].get("crashes") for p in pairs]),
+            "crashes_warm_mean": _mean_known([p["warm"].get("crashes") for p in pairs]),
+            "sessions_ended_by_crashes_cold": sum(
+                str(p["cold"].get("stop_reason")).startswith("session failed") for p in pairs
+            ),
+            "sessions_ended_by_crashes_warm": sum(
+                str(p["warm"].get("stop_reason")).startswith("session failed") for p in pairs
+            ),
             "true_cost_cold_mean": _mean_known([p["cold"]["true_cost"] for p in pairs]),
             "true_cost_warm_mean": _mean_known([p["warm"]["true_cost"] for p in pairs]),
             "warm_better_true_cost": sum(
@@ -254,6 +276,55 @@ def summarize(results: dict[str, Any]) -> dict[str, Any]:
             ),
         }
     return out
+
+
+def windows_against(results: dict[str, Any], baseline: dict[str, Any]) -> str:
+    """The warm-started flights of ``results`` (a windows part, e.g. at a smaller
+    ``--max-windows``) against the cold and warm flights of ``baseline`` (the study's), design
+    by design (the same designs and the same flights: ``simulated_designs(..., 101)``): windows
+    flown and the rig's true cost of the chosen setting, with the sign test on the true cost
+    (a setting that does not fly on the truth is the higher)."""
+    from codesign_bo.benchmark.statistics import paired as sign_test
+    from codesign_bo.benchmark.statistics import seeds_to_decide
+
+    def flights(res: dict[str, Any], which: str) -> list[dict[str, Any]]:
+        return [
+            {"seed": p["index"], "windows": p[which]["windows"], "regret": p[which]["true_cost"]}
+            for p in res.get("flights", [])
+            if "skipped" not in p
+        ]
+
+    mine = flights(results, "warm")
+    common = {f["seed"] for f in mine}
+    lines = [
+        "| the warm-started flights here against | designs | windows, this / that (mean) | ratio "
+        "| true cost, this / that (mean of those both fly) | lower / higher (sign test p) "
+        "| designs to decide |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for other in ("cold", "warm"):
+        theirs = [f for f in flights(baseline, other) if f["seed"] in common]
+        test = sign_test(mine, theirs, "regret")
+        if test is None:
+            continue
+        both = {f["seed"] for f in theirs}
+        a = [f for f in mine if f["seed"] in both]
+        b = sorted(theirs, key=lambda f: f["seed"])
+        a = sorted(a, key=lambda f: f["seed"])
+        flown = [
+            (x, y) for x, y in zip(a, b, strict=True) if None not in (x["regret"], y["regret"])
+        ]
+        wa = statistics.fmean(x["windows"] for x in a)
+        wb = statistics.fmean(y["windows"] for y in b)
+        need = seeds_to_decide(test)
+        lines.append(
+            f"| the study's {other} flight | {len(a)} | {wa:.1f} / {wb:.1f} | {wa / wb:.0%} | "
+            f"{statistics.fmean(x['regret'] for x, _ in flown):.3f} / "
+            f"{statistics.fmean(y['regret'] for _, y in flown):.3f} | "
+            f"{test['lower']} / {test['higher']} ({test['p']:.3g}) | "
+            f"{'decided' if test['p'] < 0.05 else ('none would' if need is None else f'about {need}')} |"
+        )
+    return "\n".join(lines)
 
 
 def paired(results: dict[str, Any], arm: str, other: str) -> dict[str, Any] | None:
@@ -333,16 +404,24 @@ def table(results: dict[str, Any]) -> str:
             f"{m['wall_time_s_mean']:.0f} s |"
         )
     pairs = [
-        paired(results, "ar1", o)
-        for o in ("local-penalization", "sim-transfer", "ar1-n2", "ar1-ms-best")
+        paired(results, mine, o)
+        for mine, others in (
+            (
+                "ar1",
+                ("local-penalization", "sim-transfer", "ar1-n2", "ar1-ms-best", "ar1-opt"),
+            ),
+            ("ar1-opt", ("local-penalization", "sim-transfer")),
+            ("ar1-eps01", ("local-penalization", "sim-transfer", "ar1")),
+        )
+        for o in others
     ]
     pairs = [p for p in pairs if p]
     if pairs:
         lines += [
             "",
-            "| ar1 against | seeds | regret lower / higher (sign test p) | seeds to decide "
+            "| arm | against | seeds | regret lower / higher (sign test p) | seeds to decide "
             "| prototypes fewer / more (p) | prototypes, median ratio |",
-            "|---|---|---|---|---|---|",
+            "|---|---|---|---|---|---|---|",
         ]
         for p in pairs:
             need = p["regret_seeds_to_decide"]
@@ -351,7 +430,7 @@ def table(results: dict[str, Any]) -> str:
             else:
                 need = "none would" if need is None else f"about {need}"
             lines.append(
-                f"| {p['other']} | {p['seeds']} | {p['regret_lower']} / {p['regret_higher']} "
+                f"| {p['arm']} | {p['other']} | {p['seeds']} | {p['regret_lower']} / {p['regret_higher']} "
                 f"({p['regret_sign_test_p']:.3g}) | {need} | {p['prototypes_fewer']} / "
                 f"{p['prototypes_more']} ({p['prototypes_sign_test_p']:.3g}) | "
                 f"{p['prototypes_median_ratio']:.2f} |"
@@ -380,6 +459,35 @@ def benchmark_runs(directory: Path, batch_size: int) -> list[dict[str, Any]]:
         for r in rows
         if r["strategy"] in BENCHMARK_ARMS
         and int(r["batch_size"]) == batch_size
+        and "error" not in r
+    ]
+
+
+def also_runs(
+    runs: list[dict[str, Any]], spec: str, level: str, batch_size: int
+) -> list[dict[str, Any]]:
+    """``--also PATH:ARM[+ARM]``: those arms' runs of another results file (or benchmark
+    directory) at ``level`` and at the seeds of ``runs``, each seed and arm not already there."""
+    path, sep, names = spec.rpartition(":")
+    if not sep or not path or not names:
+        raise SystemExit(f"error: --also: expected PATH:ARM[+ARM], got {spec!r}")
+    source = Path(path)
+    if source.is_dir():
+        found = benchmark_runs(source, batch_size)
+    elif source.is_file():
+        found = json.loads(source.read_text()).get("runs", [])
+    else:
+        raise SystemExit(f"error: --also: {path} is neither a results file nor a directory")
+    arms = set(names.split("+"))
+    seeds = {r["seed"] for r in runs}
+    have = {(r["arm"], r["seed"]) for r in runs}
+    return [
+        {**r, "from": str(source)}
+        for r in found
+        if r["arm"] in arms
+        and r["seed"] in seeds
+        and r.get("level", "default") == level
+        and (r["arm"], r["seed"]) not in have
         and "error" not in r
     ]
 
@@ -417,6 +525,8 @@ def plot(results: dict[str, Any], path: Path, level: str = "default") -> None:
         "sim-transfer": "C3",
         "ar1-n2": "C4",
         "ar1-ms-best": "C5",
+        "ar1-opt": "C6",
+        "ar1-eps01": "C7",
     }
     labels = {
         "local-penalization": "lab-only",
@@ -424,6 +534,8 @@ def plot(results: dict[str, Any], path: Path, level: str = "default") -> None:
         "prior-mean": "sim-informed, prior-mean",
         "ar1-n2": "sim-informed, the paper's n = 2 (stops only)",
         "ar1-ms-best": "sim-informed, best on the multi-source posterior",
+        "ar1-opt": "sim-informed, the simulator optimized first",
+        "ar1-eps01": "sim-informed, warm rig flights to 1 %",
     }
     known = [r["regret"] for r in runs if r["regret"] is not None]
     top = max(known) * 1.15 if known else 1.0
@@ -468,6 +580,12 @@ def main() -> None:
         default=None,
         help="windows part: the inner loop's relative Eq. 24 tolerance (default: the study's 0.001)",
     )
+    ap.add_argument(
+        "--max-windows",
+        type=int,
+        default=None,
+        help="windows part: the rig flights' budget of windows (default: the study's 20)",
+    )
     ap.add_argument("--out", default="benchmarks/results/sim_informed.json")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--figure", default="", help="write the regret/prototypes figure here")
@@ -478,6 +596,22 @@ def main() -> None:
         help="--table: add the runs of a `codesign-bo benchmark --plant bat-lab` output "
         "directory (its local-penalization, sim-informed and sim-transfer cells at --batch-size; "
         "the same tasks as this script's at the default mismatch)",
+    )
+    ap.add_argument(
+        "--windows-baseline",
+        default="",
+        help="--table: compare this file's warm-started flights with the cold and warm flights "
+        "of another windows part (the same designs), e.g. a smaller --max-windows against the "
+        "study's",
+    )
+    ap.add_argument(
+        "--also",
+        action="append",
+        default=[],
+        metavar="PATH:ARM[+ARM]",
+        help="--table: add these arms' runs from another results file or a bat-lab benchmark "
+        "directory, at this file's seeds and --mismatch (e.g. lab-only runs, which do not use "
+        "the simulator, beside a rerun of the simulator's arms); repeatable",
     )
     a = ap.parse_args()
     if not 1 <= a.workers <= 2:
@@ -497,10 +631,17 @@ def main() -> None:
                 for r in stored["runs"]
                 if not (r.get("level", "default") == "default" and r["arm"] in given)
             ] + from_bench
-        print(table(stored))
-        from codesign_bo.benchmark.recommend import render_text
+        for spec in a.also:
+            stored["runs"] += also_runs(stored["runs"], spec, a.mismatch, a.batch_size)
+        if stored["runs"]:
+            from codesign_bo.benchmark.recommend import render_text
 
-        print("\n" + render_text(lab_recommendation(stored, a.mismatch)))
+            print(table(stored))
+            print("\n" + render_text(lab_recommendation(stored, a.mismatch)))
+        if stored.get("flights"):
+            print("\nwindows part: " + json.dumps(summarize(stored).get("windows")))
+        if a.windows_baseline:
+            print("\n" + windows_against(stored, json.loads(Path(a.windows_baseline).read_text())))
         if a.figure:
             plot(stored, Path(a.figure), a.mismatch)
         return
@@ -525,7 +666,10 @@ def main() -> None:
             from codesign_bo.plants.bat.simulator import PLANT_SPACE
 
             for i, d in enumerate(simulated_designs(PLANT_SPACE, a.flights, 101)):
-                futs[pool.submit(fly_pair, i, d, a.mismatch, a.inner_epsilon)] = ("flight", i)
+                futs[pool.submit(fly_pair, i, d, a.mismatch, a.inner_epsilon, a.max_windows)] = (
+                    "flight",
+                    i,
+                )
         if "codesign" in a.parts.split(","):
             for seed in _seeds(a.seeds):
                 for arm in arms:

@@ -398,3 +398,27 @@ def test_export_and_status_json_mark_the_simulated(tmp_path):
     assert all(r["source"] == "simulator" and r["kind"] == "design" for r in ex["simulated"])
     text = cli("campaign", "status", "c", "--db", str(db)).output
     assert "simulated (not prototypes, not priced): 3 designs" in text
+
+
+def test_warm_epsilon_is_the_warm_flights_tolerance(tmp_path):
+    """[simulator] warm_epsilon: a warm-started flight stops at that relative tolerance (its
+    stop says so); a value outside (0, 1) is refused by name."""
+    spec = CampaignSpec.from_toml(TOY + SIM + "warm_epsilon = 0.2\n")
+    assert spec.simulator.warm_epsilon == 0.2
+    assert spec.simulator.to_mapping()["warm_epsilon"] == 0.2
+    assert "warm_epsilon" not in CampaignSpec.from_toml(TOY + SIM).simulator.to_mapping()
+    flown = {}
+    for name, extra in (("coarse", "warm_epsilon = 0.2\n"), ("own", "")):
+        s = CampaignSpec.from_toml(TOY + SIM + extra)
+        with Campaign.init(name, s, db=tmp_path / f"{name}.sqlite") as c:
+            c.simulate()
+            a = c.suggest()[0]
+            c.tune(a.id, FirstOrderToyPlant(tau=3.0).start(a.design))
+            flown[name] = c.design(a.id).result
+    assert flown["coarse"]["warm_start"] and flown["own"]["warm_start"]
+    assert "0.2 (relative)" in flown["coarse"]["stop_reason"]
+    assert "0.2 (relative)" not in flown["own"]["stop_reason"]
+    assert flown["coarse"]["windows_flown"] <= flown["own"]["windows_flown"]
+    for bad in ("0", "1.5", "true", '"0.1"'):
+        with pytest.raises(InvalidInputError, match="simulator.warm_epsilon"):
+            CampaignSpec.from_toml(TOY + SIM + f"warm_epsilon = {bad}\n")

@@ -7,6 +7,8 @@ import math
 
 import pytest
 import torch
+from hypothesis import given
+from hypothesis import strategies as st
 
 from codesign_bo import BatchBayesianOptimizer, Space
 from codesign_bo.bo.multisource import fit_multisource
@@ -161,6 +163,75 @@ def test_nested_codesign_with_a_simulator_on_the_toy_plant():
         assert e.result["source"] == "rig" and f.result["source"] == "simulator"
         assert store.windows(e.id)[0].control == f.control_best  # the warm start
     assert result.best_cost < 0.05
+
+
+def test_optimize_phase_builds_sim_transfers_design_first():
+    """``phase="optimize"``: the paper's loop runs in the simulator to its own stop before the
+    first prototype (as sim-transfer's does), its evaluations are the simulator source, and
+    the first prototype is the simulator's optimum, sim-transfer's one design."""
+    from codesign_bo import ConvergenceRule, NestedCoDesign
+    from codesign_bo.nested.simulation import SimulatorSettings
+    from codesign_bo.nested.strategies import get_strategy
+    from codesign_bo.plants.toy import FirstOrderToyPlant
+    from codesign_bo.store import Store
+
+    def run(strategy):
+        store = Store.memory()
+        result = NestedCoDesign(
+            FirstOrderToyPlant(),
+            simulator=FirstOrderToyPlant(),
+            strategy=strategy,
+            batch_size=2,
+            schedule=WindowSchedule(settle_s=5.0, perform_s=5.0, experiment_s=100.0),
+            executor="serial",
+            convergence=ConvergenceRule(epsilon=1e-3, relative=True, max_iterations=2),
+            seed=3,
+            store=store,
+            run_name="toy",
+        ).run()
+        return result, store
+
+    optimize = get_strategy("sim-informed", simulator=SimulatorSettings(phase="optimize"))
+    assert optimize.simulator.optimizes_first and not optimize.simulator.transfer
+    result, store = run(optimize)
+    transfer, transfer_store = run("sim-transfer")
+    phase = store.evaluations("toy/simulator")
+    assert len(phase) == len(transfer_store.evaluations("toy/simulator"))
+    assert [e.design for e in phase] == [
+        e.design for e in transfer_store.evaluations("toy/simulator")
+    ]
+    assert result.simulations["designs"] == len(phase) != 12  # not the 12 space-filling ones
+    assert store.evaluations("toy")[0].design == transfer_store.evaluations("toy")[0].design
+    assert result.evaluations > transfer.evaluations == 1
+    with pytest.raises(InvalidInputError, match=r"simulator\.phase: must be one of space-filling"):
+        SimulatorSettings(phase="grid")
+
+
+def test_a_run_stored_before_a_simulator_setting_existed_resumes_at_its_default():
+    from codesign_bo import NestedCoDesign
+    from codesign_bo.nested.simulation import SimulatorSettings
+    from codesign_bo.nested.strategies import get_strategy
+    from codesign_bo.plants.toy import FirstOrderToyPlant
+    from codesign_bo.store import Store
+
+    def codesign(**simulator):
+        strategy = get_strategy("sim-informed", simulator=SimulatorSettings(**simulator))
+        return NestedCoDesign(
+            FirstOrderToyPlant(),
+            simulator=FirstOrderToyPlant(),
+            strategy=strategy,
+            executor="serial",
+            run_name="old",
+        )
+
+    old = codesign().config()
+    for key in ("phase", "best_on"):  # as a run stored before these settings
+        del old["strategy"]["simulator"][key]
+    store = Store.memory()
+    stored = store.create_run("old", old)
+    assert codesign().check_store(store, resume=True).id == stored
+    with pytest.raises(InvalidInputError, match=r"other settings \(strategy\)"):
+        codesign(phase="optimize").check_store(store, resume=True)
 
 
 def test_a_simulator_over_other_parameters_is_refused():
@@ -344,3 +415,113 @@ def test_noise_aware_eq24_from_its_last_estimates_equals_it_from_all(simulated):
         full = opt.best_per_iteration()
         se = opt.posterior_best().se
         assert opt.status() == rule.check(full, n_evaluations=opt.n_complete, standard_error=se)
+
+
+_window = st.builds(
+    lambda u, ok, c: {"control": {"u": u}, "success": ok, "cost": c if ok else math.nan},
+    st.sampled_from([0.0, 0.1, 0.25, 0.5, 0.75, 1.0]),
+    st.booleans(),
+    st.floats(0.0, 50.0),
+)
+
+
+@given(st.lists(_window, max_size=12))
+def test_a_simulated_flights_rows_hold_its_crashes_at_its_worst_cost(windows):
+    """The warm start's rows: every window that flew at its cost, in order; every setting
+    that only crashed once, at the worst cost that flew; nothing when nothing flew."""
+    from codesign_bo.nested.simulation import window_rows
+
+    rows = window_rows(windows)
+    flew = [w for w in windows if w["success"]]
+    assert rows[: len(flew)] == [{"design": w["control"], "cost": w["cost"]} for w in flew]
+    crashed = rows[len(flew) :]
+    if not flew:
+        assert rows == []
+        return
+    worst = max(w["cost"] for w in flew)
+    assert all(r["cost"] == worst for r in crashed)
+    flown = [w["control"] for w in flew]
+    expected = []
+    for w in windows:
+        if not w["success"] and w["control"] not in flown and w["control"] not in expected:
+            expected.append(w["control"])
+    assert [r["design"] for r in crashed] == expected
+
+
+class _Crashes(_Quadratic):
+    """The quadratic session that crashes below ``u_crash`` (a slack tether)."""
+
+    def __init__(self, u0: float, u_crash: float) -> None:
+        super().__init__(u0)
+        self.u_crash = u_crash
+
+    def run_window(self, control, settle_s, perform_s):
+        if control["u"] < self.u_crash:
+            self.controls.append(control["u"])
+            return WindowResult(False, math.nan, "crashed")
+        return super().run_window(control, settle_s, perform_s)
+
+
+def test_the_rig_flight_is_warm_started_from_the_simulated_crashes_too():
+    """evaluate_with_simulator hands the rig's tuner the simulated flight's crashed settings
+    (at its worst cost), not only the windows that flew."""
+    from codesign_bo.nested.simulation import evaluate_with_simulator
+
+    space = Space({"u": (0.0, 1.0)})
+    schedule = WindowSchedule(settle_s=5.0, perform_s=10.0, experiment_s=300.0)
+    seen: list[list[dict]] = []
+
+    class Recording(OnlineTuner):
+        def warm_started(self, simulated, source_model="ar1"):
+            seen.append(simulated)
+            return super().warm_started(simulated, source_model)
+
+    class Model:
+        plant_space = Space({"p": (0.0, 1.0)})
+        control_space = space
+
+        def start(self, design):
+            return _Crashes(0.42, 0.3)
+
+    tuner = Recording(space, schedule, seed=0, max_restarts=5)
+    out = evaluate_with_simulator(Model(), Model(), {"p": 0.5}, tuner, tuner)
+    sim = out["simulated_evaluation"]
+    crashed = [w["control"] for w in sim["windows"] if not w["success"]]
+    assert crashed, "the simulated flight should have crashed at least once (seed 0)"
+    (rows,) = seen
+    worst = max(w["cost"] for w in sim["windows"] if w["success"])
+    assert all({"design": c, "cost": worst} in rows for c in crashed)
+    assert out["simulated"]["warm_start"]
+
+
+def test_warm_epsilon_sets_the_warm_rig_flights_tolerance_only():
+    """SimulatorSettings.warm_epsilon: a warm-started rig flight stops at that relative
+    tolerance; the simulated flight and the tuner handed in keep their own."""
+    from codesign_bo.nested.simulation import SimulatorSettings, evaluate_with_simulator
+
+    space = Space({"u": (0.0, 1.0)})
+    schedule = WindowSchedule(settle_s=5.0, perform_s=10.0, experiment_s=300.0)
+    rules = []
+
+    class Recording(OnlineTuner):
+        def run(self, session, on_window=None, restart=None):
+            rules.append((bool(self.simulated), self.convergence))
+            return super().run(session, on_window, restart)
+
+    class Model:
+        plant_space = Space({"p": (0.0, 1.0)})
+        control_space = space
+
+        def start(self, design):
+            return _Quadratic(0.42)
+
+    tuner = Recording(space, schedule, seed=0)
+    own = tuner.convergence
+    evaluate_with_simulator(Model(), Model(), {"p": 0.5}, tuner, tuner, warm_epsilon=0.01)
+    (sim_warm, sim_rule), (rig_warm, rig_rule) = rules
+    assert not sim_warm and sim_rule == own
+    assert rig_warm and rig_rule.epsilon == 0.01 and rig_rule.relative
+    assert rig_rule.n == own.n and tuner.convergence == own
+    for bad in (0, 1.5, float("nan"), True, "0.01"):
+        with pytest.raises(InvalidInputError, match="simulator.warm_epsilon"):
+            SimulatorSettings(warm_epsilon=bad)

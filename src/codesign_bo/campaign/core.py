@@ -41,6 +41,7 @@ import json
 import math
 import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -304,6 +305,12 @@ class Campaign:
         if self.spec.simulator is not None:
             return self.spec.simulator.warm_start
         return self._simulator is not None
+
+    @property
+    def warm_epsilon(self) -> float | None:
+        """A warm-started flight's relative inner tolerance (the ``[simulator]`` table's
+        ``warm_epsilon``; ``None``: the space's own)."""
+        return None if self.spec.simulator is None else self.spec.simulator.warm_epsilon
 
     @property
     def source_model(self) -> str:
@@ -592,6 +599,10 @@ class Campaign:
         warm = self._warm_rows(e)
         if warm:
             tuner = tuner.warm_started(warm, self.source_model)
+            if self.warm_epsilon is not None:
+                tuner.convergence = replace(
+                    tuner.convergence, epsilon=self.warm_epsilon, relative=True
+                )
         if seed_flight:  # a repeat flight explores with its own seed
             tuner.seed = int(
                 np.random.SeedSequence([tuner.seed, 2, seed_flight]).generate_state(1)[0] % 2**31

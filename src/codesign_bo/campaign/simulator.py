@@ -12,6 +12,7 @@ A lab's calibrated simulator is a cheap second source of ``J`` (strategy ``sim-i
     model = "ar1"               # the multi-source model: ar1 (default) or prior-mean
     warm_start = true           # each rig flight starts from a simulated flight (default)
     convergence_n = 1           # Eq. 24's n on the rig with simulated data (default 1; 2: the paper's)
+    warm_epsilon = 0.01         # a warm-started flight's relative inner tolerance (default: the space's)
     [simulator.settings]        # the plant's own settings (keyword arguments)
     theta_sp_start = 10.0
 
@@ -86,7 +87,15 @@ SIMULATOR_PLANTS: dict[str, tuple[str, str]] = {
 }
 
 #: The keys of the ``[simulator]`` table.
-SIMULATOR_KEYS = ("plant", "settings", "designs", "model", "warm_start", "convergence_n")
+SIMULATOR_KEYS = (
+    "plant",
+    "settings",
+    "designs",
+    "model",
+    "warm_start",
+    "convergence_n",
+    "warm_epsilon",
+)
 
 #: At most this many simulated designs (the multi-source GP is fitted on all of them).
 MAX_SIMULATED_DESIGNS = 1000
@@ -102,6 +111,7 @@ class SimulatorSpec:
     model: str = "ar1"
     warm_start: bool = True
     convergence_n: int = RIG_CONVERGENCE_N
+    warm_epsilon: float | None = None
 
     @classmethod
     def from_value(cls, value: Any, name: str, default: Any) -> SimulatorSpec | None:
@@ -149,7 +159,18 @@ class SimulatorSpec:
         n = value.get("convergence_n", RIG_CONVERGENCE_N)
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise InvalidInputError(f"{name}.convergence_n", f"must be an integer >= 1, got {n!r}")
-        spec = cls(plant, tuple(sorted(settings.items())), designs, model, warm, n)
+        eps = value.get("warm_epsilon")
+        if eps is not None and (
+            isinstance(eps, bool)
+            or not isinstance(eps, int | float)
+            or not math.isfinite(eps)
+            or not 0 < eps < 1
+        ):
+            raise InvalidInputError(
+                f"{name}.warm_epsilon", f"must be a number in (0, 1), got {eps!r}"
+            )
+        eps = None if eps is None else float(eps)
+        spec = cls(plant, tuple(sorted(settings.items())), designs, model, warm, n, eps)
         spec._check_settings(name)
         return spec
 
@@ -174,6 +195,8 @@ class SimulatorSpec:
         out |= {"designs": self.designs, "model": self.model, "warm_start": self.warm_start}
         if self.convergence_n != RIG_CONVERGENCE_N:  # stored before the key: identified as before
             out["convergence_n"] = self.convergence_n
+        if self.warm_epsilon is not None:
+            out["warm_epsilon"] = self.warm_epsilon
         return out
 
     def build(self) -> Any:

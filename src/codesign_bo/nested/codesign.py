@@ -446,7 +446,10 @@ class NestedCoDesign:
             if self.simulator is not None:
                 t = time.perf_counter()
                 self._sim = SimulatorBooks.open(
-                    store, self.run_name, self.config(), phase=not self.strategy.simulator.transfer
+                    store,
+                    self.run_name,
+                    self.config(),
+                    phase=not self.strategy.simulator.optimizes_first,
                 )
                 self._simulate(store, executor, resume)
                 times["simulate_s"] = time.perf_counter() - t
@@ -502,6 +505,7 @@ class NestedCoDesign:
                     self._simulator_tuner(e.iteration, e.index),
                     warm_start=sim.warm_start,
                     source_model=sim.model,
+                    warm_epsilon=sim.warm_epsilon,
                 )
                 futures[fut] = e
                 continue
@@ -607,12 +611,13 @@ class NestedCoDesign:
 
     def _simulate(self, store: Store, executor: Executor, resume: bool) -> None:
         """The simulated designs before the first prototype (``sim-informed``: space-filling
-        designs; ``sim-transfer``: the paper's loop in the simulator to its own stop)."""
+        designs; ``sim-transfer`` and ``phase="optimize"``: the paper's loop in the simulator
+        to its own stop)."""
         from .simulation import simulated_designs
 
         sim = self.strategy.simulator
         books = self._sim
-        if sim.transfer:
+        if sim.optimizes_first:
             phase = NestedCoDesign(
                 self.simulator,
                 settings=replace(self._phase_settings, noise_aware=False, confirm_window=False),

@@ -17,7 +17,8 @@ with a dither-off window) and the estimate there includes it.
 
 Warm-started (:meth:`OnlineTuner.warm_started`, from a simulated flight of the same design):
 the tuner's GP is the multi-source model of :mod:`codesign_bo.bo.multisource` with the
-simulated windows' J(theta) as the simulator source, and the first window flies the
+simulated windows' J(theta) as the simulator source (its crashed windows at its worst cost:
+:func:`~codesign_bo.nested.simulation.window_rows`), and the first window flies the
 simulator's best setting ``p_c*(p_p)``; one initial setting instead of two.
 """
 

@@ -103,6 +103,13 @@ def check_stored_run(store: Store, run_name: str, config: Mapping[str, Any], res
         defaults = CoDesignSettings.default_config()
         for k, v in defaults.items():
             stored.setdefault(k, v)
+        strategy = stored.get("strategy")
+        if isinstance(strategy, Mapping) and isinstance(strategy.get("simulator"), Mapping):
+            # simulator settings added since the run was stored match at their defaults
+            from .simulation import SimulatorSettings
+
+            simulator = asdict(SimulatorSettings()) | dict(strategy["simulator"])
+            stored["strategy"] = dict(strategy) | {"simulator": simulator}
         if stored != dict(config):
             diff = sorted(k for k in set(config) | set(stored) if stored.get(k) != config.get(k))
             raise InvalidInputError(

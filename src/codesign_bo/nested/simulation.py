@@ -42,6 +42,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = [
     "RIG_CONVERGENCE_N",
+    "SIMULATED_PHASES",
     "SimulatorSettings",
     "check_simulator",
     "rig_convergence",
@@ -54,6 +55,9 @@ __all__ = [
 #: Eq. 24's ``n`` on the rig once there are simulated data (``SimulatorSettings.convergence_n``
 #: and a campaign's ``[simulator] convergence_n`` default to it).
 RIG_CONVERGENCE_N = 1
+
+#: What is simulated before the first prototype (``SimulatorSettings.phase``).
+SIMULATED_PHASES = ("space-filling", "optimize")
 
 
 def rig_convergence(rule: ConvergenceRule, n: int | None) -> ConvergenceRule:
@@ -84,6 +88,15 @@ class SimulatorSettings:
     recommended prototype (and Eq. 24's estimate) is taken on, ``"rig"`` (the default: a GP
     of the prototypes' costs alone) or ``"multi-source"`` (the model the batches are chosen
     on; measured worse on ``bat-lab``: see ``BatchBayesianOptimizer``'s ``best_on``).
+    ``phase``: the simulated designs before the first prototype, ``"space-filling"`` (the
+    default: ``designs`` scrambled Sobol designs) or ``"optimize"`` (the paper's loop run in
+    the simulator to its own stop, as ``sim-transfer`` runs it; ``designs`` is then unused), so
+    that the first prototype is the simulator's optimum.
+    ``warm_epsilon``: the relative tolerance of Eq. 24 in a warm-started rig flight's inner
+    loop (``None``: the settings' own, 0.1 % in the study); a flight the simulator could not
+    warm-start keeps the settings' own.  The simulated flight's prior lets the rig flight stop
+    at a coarser tolerance without choosing a worse setting (measured on ``bat-lab``:
+    ``docs/sim-informed.md``).
     """
 
     designs: int = 12
@@ -92,6 +105,8 @@ class SimulatorSettings:
     transfer: bool = False
     convergence_n: int | None = RIG_CONVERGENCE_N
     best_on: str = "rig"
+    phase: str = "space-filling"
+    warm_epsilon: float | None = None
 
     def __post_init__(self) -> None:
         from ..bo.optimizer import BEST_ON
@@ -102,6 +117,11 @@ class SimulatorSettings:
                 "simulator.best_on", f"must be one of {', '.join(BEST_ON)}, got {self.best_on!r}"
             )
 
+        if self.phase not in SIMULATED_PHASES:
+            raise InvalidInputError(
+                "simulator.phase",
+                f"must be one of {', '.join(SIMULATED_PHASES)}, got {self.phase!r}",
+            )
         if isinstance(self.designs, bool) or not isinstance(self.designs, int) or self.designs < 1:
             raise InvalidInputError(
                 "simulator.designs", f"must be an integer >= 1, got {self.designs!r}"
@@ -113,11 +133,26 @@ class SimulatorSettings:
         for name in ("warm_start", "transfer"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidInputError(f"simulator.{name}", "must be True or False")
+        eps = self.warm_epsilon
+        if eps is not None and (
+            isinstance(eps, bool)
+            or not isinstance(eps, int | float)
+            or not math.isfinite(eps)
+            or not 0 < eps < 1
+        ):
+            raise InvalidInputError(
+                "simulator.warm_epsilon", f"must be None or a number in (0, 1), got {eps!r}"
+            )
         n = self.convergence_n
         if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
             raise InvalidInputError(
                 "simulator.convergence_n", f"must be None or an integer >= 1, got {n!r}"
             )
+
+    @property
+    def optimizes_first(self) -> bool:
+        """Whether the paper's loop runs in the simulator before the first prototype."""
+        return self.transfer or self.phase == "optimize"
 
 
 def check_simulator(
@@ -175,12 +210,39 @@ def simulated_designs(space: Space, n: int, seed: int) -> list[dict[str, float]]
 
 
 def window_rows(windows: list[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """A flight's successful windows as ``{"design": control, "cost": J}`` rows."""
-    return [
-        {"design": dict(w["control"]), "cost": float(w["cost"])}
-        for w in windows
-        if w.get("success") and w.get("cost") is not None and math.isfinite(float(w["cost"]))
-    ]
+    """A simulated flight's windows as the warm start's ``{"design": control, "cost": J}``
+    rows: the successful windows at their cost, and a window that failed (the model crashed:
+    slack tether, divergence) at the worst cost of the flight's successful windows, as the
+    outer loop's simulator surface enters a design the simulator could not fly.
+
+    Without the failed windows the simulated ``J(theta)`` curve knows nothing where the model
+    crashes, so its uncertainty there draws the warm-started rig flight to exactly those
+    settings (measured on ``bat-lab``: repeated slack-tether crashes at ``theta_sp`` near 0
+    that ended the rig session; ``docs/sim-informed.md``).  A failed window at a setting that
+    also flew is left out (one setting, one simulated cost).  No row when nothing flew.
+
+    >>> window_rows([
+    ...     {"control": {"u": 0.0}, "cost": float("nan"), "success": False},
+    ...     {"control": {"u": 0.5}, "cost": 2.0, "success": True},
+    ...     {"control": {"u": 0.9}, "cost": 3.0, "success": True},
+    ... ])
+    [{'design': {'u': 0.5}, 'cost': 2.0}, {'design': {'u': 0.9}, 'cost': 3.0}, {'design': {'u': 0.0}, 'cost': 3.0}]
+    """
+
+    def flew(w: Mapping[str, Any]) -> bool:
+        cost = w.get("cost")
+        return bool(w.get("success")) and cost is not None and math.isfinite(float(cost))
+
+    rows = [{"design": dict(w["control"]), "cost": float(w["cost"])} for w in windows if flew(w)]
+    if not rows:
+        return []
+    worst = max(r["cost"] for r in rows)
+    flown = [r["design"] for r in rows]
+    for w in windows:
+        if not flew(w) and w.get("control") and dict(w["control"]) not in flown:
+            rows.append({"design": dict(w["control"]), "cost": worst})
+            flown.append(dict(w["control"]))
+    return rows
 
 
 def evaluate_with_simulator(
@@ -192,6 +254,7 @@ def evaluate_with_simulator(
     *,
     warm_start: bool = True,
     source_model: str = "ar1",
+    warm_epsilon: float | None = None,
 ) -> dict[str, Any]:
     """Worker task: a simulated flight of the design (as built), then its rig flight,
     warm-started from it; plain data, never raises.
@@ -212,6 +275,10 @@ def evaluate_with_simulator(
     rows = window_rows(sim.get("windows") or [])
     warm = bool(warm_start and rows and hasattr(tuner, "warm_started"))
     rig_tuner = tuner.warm_started(rows, source_model) if warm else tuner
+    if warm and warm_epsilon is not None:
+        rig_tuner.convergence = replace(
+            rig_tuner.convergence, epsilon=float(warm_epsilon), relative=True
+        )
     out = evaluate_design(plant, design, rig_tuner)
     out["source"] = "rig"
     out["windows_flown"] = len(out.get("windows") or [])
