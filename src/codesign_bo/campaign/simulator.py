@@ -62,6 +62,7 @@ from ..nested.simulation import (
     RIG_CONVERGENCE_N,
     SimulatorBooks,
     check_simulator,
+    check_warm_epsilon,
     simulated_designs,
     window_rows,
 )
@@ -159,17 +160,7 @@ class SimulatorSpec:
         n = value.get("convergence_n", RIG_CONVERGENCE_N)
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise InvalidInputError(f"{name}.convergence_n", f"must be an integer >= 1, got {n!r}")
-        eps = value.get("warm_epsilon")
-        if eps is not None and (
-            isinstance(eps, bool)
-            or not isinstance(eps, int | float)
-            or not math.isfinite(eps)
-            or not 0 < eps < 1
-        ):
-            raise InvalidInputError(
-                f"{name}.warm_epsilon", f"must be a number in (0, 1), got {eps!r}"
-            )
-        eps = None if eps is None else float(eps)
+        eps = check_warm_epsilon(value.get("warm_epsilon"), f"{name}.warm_epsilon")
         spec = cls(plant, tuple(sorted(settings.items())), designs, model, warm, n, eps)
         spec._check_settings(name)
         return spec

@@ -45,6 +45,7 @@ __all__ = [
     "SIMULATED_PHASES",
     "SimulatorSettings",
     "check_simulator",
+    "check_warm_epsilon",
     "rig_convergence",
     "evaluate_with_simulator",
     "simulated_designs",
@@ -58,6 +59,28 @@ RIG_CONVERGENCE_N = 1
 
 #: What is simulated before the first prototype (``SimulatorSettings.phase``).
 SIMULATED_PHASES = ("space-filling", "optimize")
+
+
+def check_warm_epsilon(value: Any, field: str) -> float | None:
+    """A warm-started flight's relative inner tolerance: ``None`` or a number in (0, 1).
+
+    >>> check_warm_epsilon(0.01, "simulator.warm_epsilon")
+    0.01
+    >>> check_warm_epsilon(2, "simulator.warm_epsilon")
+    Traceback (most recent call last):
+    ...
+    codesign_bo.errors.InvalidInputError: simulator.warm_epsilon: must be None or a number in (0, 1), got 2
+    """
+    if value is None:
+        return None
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not math.isfinite(value)
+        or not 0 < value < 1
+    ):
+        raise InvalidInputError(field, f"must be None or a number in (0, 1), got {value!r}")
+    return float(value)
 
 
 def rig_convergence(rule: ConvergenceRule, n: int | None) -> ConvergenceRule:
@@ -82,9 +105,10 @@ class SimulatorSettings:
     settings' own, the paper's 2).  The default 1 stops once one batch of prototypes has not
     moved the best by the tolerance (its standard error under it as well, noise-aware): the
     first batch already starts at the simulator's optimum, not at space-filling designs.  On
-    ``bat-lab`` (``docs/sim-informed.md``) n = 1 built 0.45 of lab-only's prototypes (median, 50
-    seeds) at a regret not worse; n = 2 built 1.8 times n = 1's for a regret lower in the
-    direction of every mismatch level, none decided.  ``best_on``: the posterior the
+    ``bat-lab`` (``docs/sim-informed.md``) n = 1 built 0.27 of lab-only's prototypes (median, 50
+    seeds) at a regret lower in 36 of 50 seeds; n = 2 (measured with the earlier warm start)
+    built 1.8 times n = 1's for a regret lower in the direction of every mismatch level, none
+    decided.  ``best_on``: the posterior the
     recommended prototype (and Eq. 24's estimate) is taken on, ``"rig"`` (the default: a GP
     of the prototypes' costs alone) or ``"multi-source"`` (the model the batches are chosen
     on; measured worse on ``bat-lab``: see ``BatchBayesianOptimizer``'s ``best_on``).
@@ -133,16 +157,7 @@ class SimulatorSettings:
         for name in ("warm_start", "transfer"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidInputError(f"simulator.{name}", "must be True or False")
-        eps = self.warm_epsilon
-        if eps is not None and (
-            isinstance(eps, bool)
-            or not isinstance(eps, int | float)
-            or not math.isfinite(eps)
-            or not 0 < eps < 1
-        ):
-            raise InvalidInputError(
-                "simulator.warm_epsilon", f"must be None or a number in (0, 1), got {eps!r}"
-            )
+        check_warm_epsilon(self.warm_epsilon, "simulator.warm_epsilon")
         n = self.convergence_n
         if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
             raise InvalidInputError(
