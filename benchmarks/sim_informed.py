@@ -29,7 +29,9 @@ import argparse
 import json
 import math
 import statistics
+import subprocess
 import time
+from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
@@ -196,6 +198,24 @@ def fly_pair(
         "warm": summary(warm),
         "simulated": warm.get("simulated"),
     }
+
+
+def code_version() -> str:
+    """The checkout's commit, with ``+dirty`` when ``src/`` has uncommitted changes: each
+    stored run says which code made it (``unknown`` outside a git checkout)."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", "src"], cwd=root, capture_output=True, text=True
+        )
+    except OSError:
+        return "unknown"
+    if head.returncode != 0:
+        return "unknown"
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
 
 
 def _seeds(text: str) -> list[int]:
@@ -637,6 +657,11 @@ def main() -> None:
             from codesign_bo.benchmark.recommend import render_text
 
             print(table(stored))
+            codes = Counter(str(r.get("code", "not recorded")) for r in stored["runs"])
+            print(
+                "\nruns by the code that made them: "
+                + ", ".join(f"{c} ({n})" for c, n in codes.items())
+            )
             print("\n" + render_text(lab_recommendation(stored, a.mismatch)))
         if stored.get("flights"):
             print("\nwindows part: " + json.dumps(summarize(stored).get("windows")))
@@ -652,6 +677,7 @@ def main() -> None:
         f"--{k.replace('_', '-')} {v}" for k, v in vars(a).items() if k not in ("resume", "figure")
     )
     done = {(r["arm"], r["seed"], r["level"]) for r in results["runs"]}
+    code = code_version()
     t0 = time.perf_counter()
 
     def save() -> None:
@@ -687,6 +713,7 @@ def main() -> None:
                     res.update(arm=key[0], seed=key[1], level=a.mismatch)
             if key[0] == "flight":
                 if "error" not in res:
+                    res["code"] = code
                     results["flights"].append(res)
                 print(
                     f"[{n}/{len(futs)}] flight {key[1]}: {res.get('skipped', '')} "
@@ -695,6 +722,7 @@ def main() -> None:
                     flush=True,
                 )
             else:
+                res["code"] = code
                 results["runs"].append(res)
                 print(
                     f"[{n}/{len(futs)}] {key[0]} s{key[1]}: {res.get('experiments')} prototypes, "

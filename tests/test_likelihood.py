@@ -160,3 +160,20 @@ def test_log_marginal_likelihood_agrees_with_gpytorch():
         assert log_marginal_likelihood(model) == pytest.approx(
             log_marginal_likelihood(model, exact_gpytorch=True), rel=1e-10
         )
+
+
+def test_a_known_noise_under_gpytorchs_floor_is_rounded_up_without_a_warning():
+    """A nearly exact cost (known variance far under the spread) keeps GPyTorch's rounding to
+    its 1e-6 floor in standardized units, silently: the message flooded consoles."""
+    from gpytorch.utils.warnings import NumericalWarning
+
+    X = torch.linspace(0, 1, 6, dtype=torch.float64).unsqueeze(-1)
+    R = torch.sin(6 * X.squeeze(-1))
+    Yvar = torch.full((6,), 1e-12, dtype=torch.float64)
+    Yvar[0] = 0.1 * float(R.var())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", NumericalWarning)
+        model = build_gp(X, R, Yvar=Yvar)
+    noise = model.likelihood.noise_covar.noise.squeeze()
+    assert torch.allclose(noise[1:], torch.full((5,), 1e-6, dtype=torch.float64))
+    assert noise[0] == pytest.approx(0.1, rel=1e-9)  # standardized: the variance over R.var()

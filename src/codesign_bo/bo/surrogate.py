@@ -98,14 +98,19 @@ def build_gp(
         likelihood.noise = NOISE_FREE_VARIANCE
         likelihood.noise_covar.raw_noise.requires_grad_(False)
     # Standardize needs two or more points for a spread; with one point it keeps the scale at 1.
-    model = SingleTaskGP(
-        X,
-        Y,
-        train_Yvar=train_Yvar,
-        covar_module=covar,
-        likelihood=likelihood,
-        outcome_transform=Standardize(m=1),
-    )
+    with warnings.catch_warnings():
+        # GPyTorch rounds a known noise variance under its floor (1e-6 in standardized units,
+        # e.g. a long flight's nearly exact cost) up to that floor and says so at every fit:
+        # the rounding stays, the message would flood a benchmark's or a campaign's console.
+        warnings.filterwarnings("ignore", message="Very small noise values detected")
+        model = SingleTaskGP(
+            X,
+            Y,
+            train_Yvar=train_Yvar,
+            covar_module=covar,
+            likelihood=likelihood,
+            outcome_transform=Standardize(m=1),
+        )
     if init is not None:
         target = model.state_dict()
         start = {
