@@ -472,7 +472,7 @@ def test_the_rig_flight_is_warm_started_from_the_simulated_crashes_too():
     seen: list[list[dict]] = []
 
     class Recording(OnlineTuner):
-        def warm_started(self, simulated, source_model="ar1"):
+        def warm_started(self, simulated, source_model="ar1", epsilon=None):
             seen.append(simulated)
             return super().warm_started(simulated, source_model)
 

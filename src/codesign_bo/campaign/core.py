@@ -41,7 +41,6 @@ import json
 import math
 import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -598,11 +597,7 @@ class Campaign:
         tuner = self.spec.inner_tuner(e.iteration, e.index)
         warm = self._warm_rows(e)
         if warm:
-            tuner = tuner.warm_started(warm, self.source_model)
-            if self.warm_epsilon is not None:
-                tuner.convergence = replace(
-                    tuner.convergence, epsilon=self.warm_epsilon, relative=True
-                )
+            tuner = tuner.warm_started(warm, self.source_model, self.warm_epsilon)
         if seed_flight:  # a repeat flight explores with its own seed
             tuner.seed = int(
                 np.random.SeedSequence([tuner.seed, 2, seed_flight]).generate_state(1)[0] % 2**31

@@ -28,7 +28,7 @@ import copy
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -238,17 +238,23 @@ class OnlineTuner:
         self.source_model = source_model
 
     def warm_started(
-        self, simulated: list[dict[str, Any]], source_model: str = "ar1"
+        self,
+        simulated: list[dict[str, Any]],
+        source_model: str = "ar1",
+        epsilon: float | None = None,
     ) -> OnlineTuner:
         """This tuner warm-started from a simulated flight: ``simulated`` are its windows as
         ``{"design": control, "cost": J}`` rows (the simulator's J(theta) curve); the first
         window flies the best of them, the GP models the rig as that curve corrected
-        (``source_model``), and one initial setting replaces the two space-filling ones."""
+        (``source_model``), and one initial setting replaces the two space-filling ones.
+        ``epsilon``: Eq. 24's relative tolerance for this flight (``None``: the tuner's own)."""
         new = copy.copy(self)
         new.simulated = [dict(r) for r in simulated]
         new.source_model = source_model
         if new.simulated:
             new.n_initial = 1
+        if epsilon is not None:
+            new.convergence = replace(new.convergence, epsilon=float(epsilon), relative=True)
         return new
 
     def run(

@@ -289,11 +289,7 @@ def evaluate_with_simulator(
     sim = evaluate_design(simulator, built, sim_tuner)
     rows = window_rows(sim.get("windows") or [])
     warm = bool(warm_start and rows and hasattr(tuner, "warm_started"))
-    rig_tuner = tuner.warm_started(rows, source_model) if warm else tuner
-    if warm and warm_epsilon is not None:
-        rig_tuner.convergence = replace(
-            rig_tuner.convergence, epsilon=float(warm_epsilon), relative=True
-        )
+    rig_tuner = tuner.warm_started(rows, source_model, warm_epsilon) if warm else tuner
     out = evaluate_design(plant, design, rig_tuner)
     out["source"] = "rig"
     out["windows_flown"] = len(out.get("windows") or [])
