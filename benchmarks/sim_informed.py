@@ -38,16 +38,20 @@ from typing import Any
 
 #: arm: (strategy, multi-source model, Eq. 24's n on the rig with the simulator; None: the
 #: paper's 2[, the posterior of the recommendation: SimulatorSettings.best_on[, what is
-#: simulated first: SimulatorSettings.phase[, SimulatorSettings.warm_epsilon]]]).  The ``-n2`` arms are sim-informed as it
+#: simulated first: SimulatorSettings.phase[, SimulatorSettings.warm_epsilon[, simulated designs
+#: first, instead of --designs]]]]).  The ``-n2`` arms are sim-informed as it
 #: stopped before n = 1 became its default; ``ar1-ms-best`` recommends (and stops) on the
 #: multi-source posterior instead of the rig-only GP; ``ar1-opt`` runs the paper's loop in
 #: the simulator first (its first prototype is sim-transfer's); ``ar1-eps01`` stops each
-#: warm-started rig flight at a relative tolerance of 1 % (SimulatorSettings.warm_epsilon).
+#: warm-started rig flight at a relative tolerance of 1 % (SimulatorSettings.warm_epsilon: the
+#: strategy's default since it was measured; the other arms fly the study's 0.1 %, as they were
+#: stored); ``ar1-eps01-d48`` also simulates 48 designs first instead of 12.
 ARMS = {
-    "ar1": ("sim-informed", "ar1", 1),  # the default
+    "ar1": ("sim-informed", "ar1", 1),  # the default before warm_epsilon = 0.01
     "ar1-ms-best": ("sim-informed", "ar1", 1, "multi-source"),
     "ar1-opt": ("sim-informed", "ar1", 1, "rig", "optimize"),
     "ar1-eps01": ("sim-informed", "ar1", 1, "rig", "space-filling", 0.01),
+    "ar1-eps01-d48": ("sim-informed", "ar1", 1, "rig", "space-filling", 0.01, 48),
     "ar1-n2": ("sim-informed", "ar1", None),
     "prior-mean": ("sim-informed", "prior-mean", 1),
     "prior-mean-n2": ("sim-informed", "prior-mean", None),
@@ -100,10 +104,9 @@ def run_arm(arm: str, seed: int, level: str, batch_size: int, designs: int) -> d
     t0 = time.perf_counter()
     problem = LevelProblem(level)
     name, model, n, *rest = ARMS[arm]
-    more = dict(zip(("best_on", "phase", "warm_epsilon"), rest, strict=False))
-    sim = (
-        SimulatorSettings(designs=designs, model=model, convergence_n=n, **more) if model else None
-    )
+    more = {"designs": designs, "warm_epsilon": None}  # an arm's warm flights: the study's
+    more.update(zip(("best_on", "phase", "warm_epsilon", "designs"), rest, strict=False))
+    sim = SimulatorSettings(model=model, convergence_n=n, **more) if model else None
     strategy = get_strategy(name, simulator=sim)
     codesign = NestedCoDesign(
         problem.plant(),
@@ -461,7 +464,7 @@ def table(results: dict[str, Any]) -> str:
 #: the benchmark's strategy names of this script's arms
 BENCHMARK_ARMS = {
     "local-penalization": "local-penalization",
-    "sim-informed": "ar1",
+    "sim-informed": "ar1-eps01",  # its default warm_epsilon = 0.01 (before: ar1)
     "sim-transfer": "sim-transfer",
 }
 

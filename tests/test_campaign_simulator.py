@@ -24,6 +24,7 @@ from codesign_bo import NestedCoDesign
 from codesign_bo.campaign import Campaign, CampaignSpec
 from codesign_bo.cli import app
 from codesign_bo.errors import InvalidInputError
+from codesign_bo.nested.simulation import WARM_EPSILON
 from codesign_bo.plants.toy import FirstOrderToyPlant
 from codesign_bo.store import Store
 
@@ -95,6 +96,7 @@ def test_the_table_round_trips_and_a_campaign_without_one_is_unchanged():
         "simulator.model",
         "simulator.plant",
         "simulator.settings.tau",
+        "simulator.warm_epsilon",
         "simulator.warm_start",
     ]
 
@@ -402,13 +404,18 @@ def test_export_and_status_json_mark_the_simulated(tmp_path):
 
 def test_warm_epsilon_is_the_warm_flights_tolerance(tmp_path):
     """[simulator] warm_epsilon: a warm-started flight stops at that relative tolerance (its
-    stop says so); a value outside (0, 1) is refused by name."""
+    stop says so; default 1 %, false: the space's own); a value outside (0, 1) is refused by
+    name."""
     spec = CampaignSpec.from_toml(TOY + SIM + "warm_epsilon = 0.2\n")
     assert spec.simulator.warm_epsilon == 0.2
     assert spec.simulator.to_mapping()["warm_epsilon"] == 0.2
-    assert "warm_epsilon" not in CampaignSpec.from_toml(TOY + SIM).simulator.to_mapping()
+    default = CampaignSpec.from_toml(TOY + SIM).simulator
+    assert default.warm_epsilon == WARM_EPSILON == 0.01
+    assert default.to_mapping()["warm_epsilon"] == 0.01
+    own = CampaignSpec.from_toml(TOY + SIM + "warm_epsilon = false\n").simulator
+    assert own.warm_epsilon is None and own.to_mapping()["warm_epsilon"] is False
     flown = {}
-    for name, extra in (("coarse", "warm_epsilon = 0.2\n"), ("own", "")):
+    for name, extra in (("coarse", "warm_epsilon = 0.2\n"), ("own", "warm_epsilon = false\n")):
         s = CampaignSpec.from_toml(TOY + SIM + extra)
         with Campaign.init(name, s, db=tmp_path / f"{name}.sqlite") as c:
             c.simulate()
@@ -422,3 +429,26 @@ def test_warm_epsilon_is_the_warm_flights_tolerance(tmp_path):
     for bad in ("0", "1.5", "true", '"0.1"'):
         with pytest.raises(InvalidInputError, match="simulator.warm_epsilon"):
             CampaignSpec.from_toml(TOY + SIM + f"warm_epsilon = {bad}\n")
+
+
+def test_a_simulator_table_stored_before_warm_epsilon_keeps_the_spaces_tolerance(tmp_path):
+    """A campaign stored before ``warm_epsilon`` defaulted to 1 % has no such key: loaded
+    again, its warm flights keep the space's own tolerance; the same space file given again
+    (now meaning 1 %) is refused by name, and ``warm_epsilon = false`` matches it."""
+    db = tmp_path / "c.sqlite"
+    Campaign.init("c", CampaignSpec.from_toml(TOY + SIM), db=db).close()
+    con = sqlite3.connect(db)
+    (config,) = con.execute("SELECT config FROM runs WHERE name = 'c'").fetchone()
+    config = json.loads(config)
+    del config["spec"]["simulator"]["warm_epsilon"]  # as the earlier version stored it
+    con.execute("UPDATE runs SET config = ? WHERE name = 'c'", (json.dumps(config),))
+    con.commit()
+    con.close()
+    with Campaign.load("c", db=db) as c:
+        assert c.warm_epsilon is None
+    with pytest.raises(InvalidInputError, match=r"simulator\.warm_epsilon"):
+        Campaign.init("c", CampaignSpec.from_toml(TOY + SIM), db=db)
+    with Campaign.init(
+        "c", CampaignSpec.from_toml(TOY + SIM + "warm_epsilon = false\n"), db=db
+    ) as c:
+        assert c.warm_epsilon is None

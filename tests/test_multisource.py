@@ -525,3 +525,17 @@ def test_warm_epsilon_sets_the_warm_rig_flights_tolerance_only():
     for bad in (0, 1.5, float("nan"), True, "0.01"):
         with pytest.raises(InvalidInputError, match="simulator.warm_epsilon"):
             SimulatorSettings(warm_epsilon=bad)
+
+
+def test_warm_flights_default_to_one_percent_and_sim_transfer_keeps_the_studys():
+    """sim-informed's warm rig flights stop at WARM_EPSILON (1 %) unless told otherwise
+    (None, or False as a space file writes it: the settings' own tolerance); sim-transfer's
+    one rig flight keeps the settings' own."""
+    from codesign_bo.nested.simulation import WARM_EPSILON, SimulatorSettings
+    from codesign_bo.nested.strategies import get_strategy
+
+    assert SimulatorSettings().warm_epsilon == WARM_EPSILON == 0.01
+    assert get_strategy("sim-informed").simulator.warm_epsilon == WARM_EPSILON
+    assert get_strategy("sim-transfer").simulator.warm_epsilon is None
+    assert SimulatorSettings(warm_epsilon=None).warm_epsilon is None
+    assert SimulatorSettings(warm_epsilon=False).warm_epsilon is None

@@ -549,8 +549,13 @@ def upgrade_config(config: Mapping[str, Any]) -> dict[str, Any]:
 def upgrade_mapping(data: Mapping[str, Any]) -> dict[str, Any]:
     """A space file's content stored by an earlier version, in today's rules: there the
     economics' ``t_exp_s`` could disagree with ``windows.experiment_s`` (it priced nothing the
-    loop did); the windows' length is kept."""
+    loop did); the windows' length is kept.  A ``[simulator]`` table stored before its
+    ``warm_epsilon`` defaulted to 1 % has no such key: its warm flights keep the space's own
+    tolerance (``false``)."""
     out = dict(data)
+    sim = out.get("simulator")
+    if isinstance(sim, Mapping) and "warm_epsilon" not in sim:
+        out["simulator"] = dict(sim) | {"warm_epsilon": False}
     windows, econ = out.get("windows"), out.get("economics")
     if (
         isinstance(windows, Mapping)

@@ -12,7 +12,8 @@ A lab's calibrated simulator is a cheap second source of ``J`` (strategy ``sim-i
     model = "ar1"               # the multi-source model: ar1 (default) or prior-mean
     warm_start = true           # each rig flight starts from a simulated flight (default)
     convergence_n = 1           # Eq. 24's n on the rig with simulated data (default 1; 2: the paper's)
-    warm_epsilon = 0.01         # a warm-started flight's relative inner tolerance (default: the space's)
+    warm_epsilon = 0.01         # a warm-started flight's relative inner tolerance (default 0.01;
+                                # false: the space's own inner tolerance)
     [simulator.settings]        # the plant's own settings (keyword arguments)
     theta_sp_start = 10.0
 
@@ -60,6 +61,7 @@ from typing import TYPE_CHECKING, Any
 from ..errors import InvalidInputError
 from ..nested.simulation import (
     RIG_CONVERGENCE_N,
+    WARM_EPSILON,
     SimulatorBooks,
     check_simulator,
     check_warm_epsilon,
@@ -112,7 +114,7 @@ class SimulatorSpec:
     model: str = "ar1"
     warm_start: bool = True
     convergence_n: int = RIG_CONVERGENCE_N
-    warm_epsilon: float | None = None
+    warm_epsilon: float | None = WARM_EPSILON
 
     @classmethod
     def from_value(cls, value: Any, name: str, default: Any) -> SimulatorSpec | None:
@@ -160,7 +162,7 @@ class SimulatorSpec:
         n = value.get("convergence_n", RIG_CONVERGENCE_N)
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise InvalidInputError(f"{name}.convergence_n", f"must be an integer >= 1, got {n!r}")
-        eps = check_warm_epsilon(value.get("warm_epsilon"), f"{name}.warm_epsilon")
+        eps = check_warm_epsilon(value.get("warm_epsilon", WARM_EPSILON), f"{name}.warm_epsilon")
         spec = cls(plant, tuple(sorted(settings.items())), designs, model, warm, n, eps)
         spec._check_settings(name)
         return spec
@@ -186,8 +188,9 @@ class SimulatorSpec:
         out |= {"designs": self.designs, "model": self.model, "warm_start": self.warm_start}
         if self.convergence_n != RIG_CONVERGENCE_N:  # stored before the key: identified as before
             out["convergence_n"] = self.convergence_n
-        if self.warm_epsilon is not None:
-            out["warm_epsilon"] = self.warm_epsilon
+        # always written: a table stored before the key flew the space's tolerance
+        # (settings.upgrade_mapping reads its absence as false)
+        out["warm_epsilon"] = False if self.warm_epsilon is None else self.warm_epsilon
         return out
 
     def build(self) -> Any:

@@ -43,6 +43,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "RIG_CONVERGENCE_N",
     "SIMULATED_PHASES",
+    "WARM_EPSILON",
     "SimulatorSettings",
     "check_simulator",
     "check_warm_epsilon",
@@ -60,18 +61,28 @@ RIG_CONVERGENCE_N = 1
 #: What is simulated before the first prototype (``SimulatorSettings.phase``).
 SIMULATED_PHASES = ("space-filling", "optimize")
 
+#: The relative Eq. 24 tolerance of a warm-started rig flight's inner loop
+#: (``SimulatorSettings.warm_epsilon`` and a campaign's ``[simulator] warm_epsilon`` default to
+#: it).  On ``bat-lab`` at the default mismatch (50 seeds, ``docs/sim-informed.md``) it flew
+#: 8.0 windows per warm rig flight against 15.9 at the study's 0.1 %, for a regret lower than
+#: the study tolerance's in 29 of 50 seeds (not decided) and lower than lab-only's in 36 of 50.
+WARM_EPSILON = 0.01
+
 
 def check_warm_epsilon(value: Any, field: str) -> float | None:
-    """A warm-started flight's relative inner tolerance: ``None`` or a number in (0, 1).
+    """A warm-started flight's relative inner tolerance: a number in (0, 1), or ``None`` (or
+    ``False``, as a space file writes it) for the settings' own tolerance.
 
     >>> check_warm_epsilon(0.01, "simulator.warm_epsilon")
     0.01
+    >>> check_warm_epsilon(False, "simulator.warm_epsilon") is None
+    True
     >>> check_warm_epsilon(2, "simulator.warm_epsilon")
     Traceback (most recent call last):
     ...
-    codesign_bo.errors.InvalidInputError: simulator.warm_epsilon: must be None or a number in (0, 1), got 2
+    codesign_bo.errors.InvalidInputError: simulator.warm_epsilon: must be a number in (0, 1), or None (false in a space file) for the settings' own tolerance, got 2
     """
-    if value is None:
+    if value is None or value is False:
         return None
     if (
         isinstance(value, bool)
@@ -79,7 +90,11 @@ def check_warm_epsilon(value: Any, field: str) -> float | None:
         or not math.isfinite(value)
         or not 0 < value < 1
     ):
-        raise InvalidInputError(field, f"must be None or a number in (0, 1), got {value!r}")
+        raise InvalidInputError(
+            field,
+            "must be a number in (0, 1), or None (false in a space file) for the settings' own "
+            f"tolerance, got {value!r}",
+        )
     return float(value)
 
 
@@ -117,10 +132,11 @@ class SimulatorSettings:
     the simulator to its own stop, as ``sim-transfer`` runs it; ``designs`` is then unused), so
     that the first prototype is the simulator's optimum.
     ``warm_epsilon``: the relative tolerance of Eq. 24 in a warm-started rig flight's inner
-    loop (``None``: the settings' own, 0.1 % in the study); a flight the simulator could not
-    warm-start keeps the settings' own.  The simulated flight's prior lets the rig flight stop
-    at a coarser tolerance without choosing a worse setting (measured on ``bat-lab``:
-    ``docs/sim-informed.md``).
+    loop (the default :data:`WARM_EPSILON`, 1 %; ``None``: the settings' own, 0.1 % in the
+    study); a flight the simulator could not warm-start keeps the settings' own.  The simulated
+    flight's prior lets the rig flight stop at a coarser tolerance without choosing a worse
+    setting: on ``bat-lab`` (``docs/sim-informed.md``) the same 19 designs' warm flights at 1 %
+    flew 44 % of the study's cold windows and chose a setting of lower true cost in 12 of 16.
     """
 
     designs: int = 12
@@ -130,7 +146,7 @@ class SimulatorSettings:
     convergence_n: int | None = RIG_CONVERGENCE_N
     best_on: str = "rig"
     phase: str = "space-filling"
-    warm_epsilon: float | None = None
+    warm_epsilon: float | None = WARM_EPSILON
 
     def __post_init__(self) -> None:
         from ..bo.optimizer import BEST_ON
@@ -157,7 +173,8 @@ class SimulatorSettings:
         for name in ("warm_start", "transfer"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidInputError(f"simulator.{name}", "must be True or False")
-        check_warm_epsilon(self.warm_epsilon, "simulator.warm_epsilon")
+        eps = check_warm_epsilon(self.warm_epsilon, "simulator.warm_epsilon")
+        object.__setattr__(self, "warm_epsilon", eps)  # False (a space file's "off"): None
         n = self.convergence_n
         if n is not None and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
             raise InvalidInputError(

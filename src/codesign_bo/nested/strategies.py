@@ -182,8 +182,9 @@ _STRATEGIES = {
         "bo",
         "local-penalization",
         "bo",
-        # its one prototype's warm start as measured (docs/sim-informed.md)
-        simulator=SimulatorSettings(model="prior-mean", transfer=True),
+        # its one prototype's warm start as measured (docs/sim-informed.md); that one rig
+        # flight is all it has, so it is tuned to the study's own inner tolerance
+        simulator=SimulatorSettings(model="prior-mean", transfer=True, warm_epsilon=None),
     ),
 }
 
