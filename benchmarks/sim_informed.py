@@ -45,13 +45,15 @@ from typing import Any
 #: the simulator first (its first prototype is sim-transfer's); ``ar1-eps01`` stops each
 #: warm-started rig flight at a relative tolerance of 1 % (SimulatorSettings.warm_epsilon: the
 #: strategy's default since it was measured; the other arms fly the study's 0.1 %, as they were
-#: stored); ``ar1-eps01-d48`` also simulates 48 designs first instead of 12.
+#: stored); ``ar1-eps01-d48`` also simulates 48 designs first instead of 12, ``ar1-eps01-opt``
+#: also optimizes the simulator first.
 ARMS = {
     "ar1": ("sim-informed", "ar1", 1),  # the default before warm_epsilon = 0.01
     "ar1-ms-best": ("sim-informed", "ar1", 1, "multi-source"),
     "ar1-opt": ("sim-informed", "ar1", 1, "rig", "optimize"),
     "ar1-eps01": ("sim-informed", "ar1", 1, "rig", "space-filling", 0.01),
     "ar1-eps01-d48": ("sim-informed", "ar1", 1, "rig", "space-filling", 0.01, 48),
+    "ar1-eps01-opt": ("sim-informed", "ar1", 1, "rig", "optimize", 0.01),
     "ar1-n2": ("sim-informed", "ar1", None),
     "prior-mean": ("sim-informed", "prior-mean", 1),
     "prior-mean-n2": ("sim-informed", "prior-mean", None),
@@ -531,34 +533,47 @@ def lab_recommendation(results: dict[str, Any], level: str = "default") -> dict[
     return recommend(rows, target)
 
 
-def plot(results: dict[str, Any], path: Path, level: str = "default") -> None:
-    """Rig regret against prototypes built: each run's trace (thin) and its stop (dot), per arm;
-    a recommendation that does not fly on the rig's truth is a cross at the top."""
+#: The arms of the figure unless ``--figure-arms`` says otherwise: lab-only, the default, sim-only.
+FIGURE_ARMS = ("local-penalization", "ar1-eps01", "sim-transfer")
+
+
+def plot(
+    results: dict[str, Any],
+    path: Path,
+    level: str = "default",
+    arms: tuple[str, ...] = FIGURE_ARMS,
+) -> None:
+    """Rig regret against prototypes built: each run's trace (thin) and its stop (dot), per arm
+    of ``arms``; a recommendation that does not fly on the rig's truth is a cross at the top."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    runs = [r for r in results.get("runs", []) if "error" not in r]
+    runs = [r for r in results.get("runs", []) if "error" not in r and r["arm"] in arms]
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     colors = {
         "local-penalization": "C0",
         "prior-mean": "C1",
-        "ar1": "C2",
+        "ar1": "C7",
         "sim-transfer": "C3",
         "ar1-n2": "C4",
         "ar1-ms-best": "C5",
         "ar1-opt": "C6",
-        "ar1-eps01": "C7",
+        "ar1-eps01": "C2",
+        "ar1-eps01-d48": "C8",
+        "ar1-eps01-opt": "C9",
     }
     labels = {
         "local-penalization": "lab-only",
-        "ar1": "sim-informed (default: Eq. 24 n = 1)",
+        "ar1": "sim-informed, warm rig flights to the study's 0.1 %",
         "prior-mean": "sim-informed, prior-mean",
         "ar1-n2": "sim-informed, the paper's n = 2 (stops only)",
         "ar1-ms-best": "sim-informed, best on the multi-source posterior",
         "ar1-opt": "sim-informed, the simulator optimized first",
-        "ar1-eps01": "sim-informed, warm rig flights to 1 %",
+        "ar1-eps01": "sim-informed (default: warm rig flights to 1 %)",
+        "ar1-eps01-d48": "sim-informed, 48 simulated designs first",
+        "ar1-eps01-opt": "sim-informed, the simulator optimized first",
     }
     known = [r["regret"] for r in runs if r["regret"] is not None]
     top = max(known) * 1.15 if known else 1.0
@@ -612,6 +627,11 @@ def main() -> None:
     ap.add_argument("--out", default="benchmarks/results/sim_informed.json")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--figure", default="", help="write the regret/prototypes figure here")
+    ap.add_argument(
+        "--figure-arms",
+        default=",".join(FIGURE_ARMS),
+        help="the arms the figure shows (default: lab-only, sim-informed, sim-transfer)",
+    )
     ap.add_argument("--table", action="store_true", help="print the stored results as markdown")
     ap.add_argument(
         "--from-benchmark",
@@ -671,7 +691,7 @@ def main() -> None:
         if a.windows_baseline:
             print("\n" + windows_against(stored, json.loads(Path(a.windows_baseline).read_text())))
         if a.figure:
-            plot(stored, Path(a.figure), a.mismatch)
+            plot(stored, Path(a.figure), a.mismatch, tuple(a.figure_arms.split(",")))
         return
     results: dict[str, Any] = {"runs": [], "flights": []}
     if a.resume and path.is_file():
@@ -735,7 +755,7 @@ def main() -> None:
             save()
     save()
     if a.figure:
-        plot(results, Path(a.figure), a.mismatch)
+        plot(results, Path(a.figure), a.mismatch, tuple(a.figure_arms.split(",")))
     print(json.dumps(results["summary"], indent=1))
     print(f"sim_informed: {len(futs)} tasks in {time.perf_counter() - t0:.0f} s; {path}")
 

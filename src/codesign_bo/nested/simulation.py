@@ -120,10 +120,10 @@ class SimulatorSettings:
     settings' own, the paper's 2).  The default 1 stops once one batch of prototypes has not
     moved the best by the tolerance (its standard error under it as well, noise-aware): the
     first batch already starts at the simulator's optimum, not at space-filling designs.  On
-    ``bat-lab`` (``docs/sim-informed.md``) n = 1 built 0.36 of lab-only's prototypes (median, 50
-    seeds) at a regret not worse (lower in 30 of 50 seeds, not decided); n = 2 (measured with the earlier warm start)
-    built 1.8 times n = 1's for a regret lower in the direction of every mismatch level, none
-    decided.  ``best_on``: the posterior the
+    ``bat-lab`` (``docs/sim-informed.md``) n = 1 built 0.45 of lab-only's prototypes (median, 50
+    seeds) at a lower regret (lower in 36 of 50 seeds, p = 0.0026); n = 2 (measured with an
+    earlier warm start) built 1.8 times n = 1's for a regret lower in the direction of every
+    mismatch level, none decided.  ``best_on``: the posterior the
     recommended prototype (and Eq. 24's estimate) is taken on, ``"rig"`` (the default: a GP
     of the prototypes' costs alone) or ``"multi-source"`` (the model the batches are chosen
     on; measured worse on ``bat-lab``: see ``BatchBayesianOptimizer``'s ``best_on``).
