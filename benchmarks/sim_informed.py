@@ -437,6 +437,8 @@ def table(results: dict[str, Any]) -> str:
             ),
             ("ar1-opt", ("local-penalization", "sim-transfer")),
             ("ar1-eps01", ("local-penalization", "sim-transfer", "ar1")),
+            ("ar1-eps01-d48", ("local-penalization", "sim-transfer", "ar1-eps01")),
+            ("ar1-eps01-opt", ("local-penalization", "sim-transfer", "ar1-eps01", "ar1-eps01-d48")),
         )
         for o in others
     ]
