@@ -214,14 +214,14 @@ def test_a_run_stored_before_a_simulator_setting_existed_resumes_at_its_default(
     from codesign_bo.plants.toy import FirstOrderToyPlant
     from codesign_bo.store import Store
 
-    def codesign(**simulator):
+    def codesign(name="old", **simulator):
         strategy = get_strategy("sim-informed", simulator=SimulatorSettings(**simulator))
         return NestedCoDesign(
             FirstOrderToyPlant(),
             simulator=FirstOrderToyPlant(),
             strategy=strategy,
             executor="serial",
-            run_name="old",
+            run_name=name,
         )
 
     old = codesign().config()
@@ -230,8 +230,15 @@ def test_a_run_stored_before_a_simulator_setting_existed_resumes_at_its_default(
     store = Store.memory()
     stored = store.create_run("old", old)
     assert codesign().check_store(store, resume=True).id == stored
-    with pytest.raises(InvalidInputError, match=r"other settings \(strategy\)"):
+    with pytest.raises(InvalidInputError, match=r"other settings \(strategy\.simulator\.phase\)"):
         codesign(phase="optimize").check_store(store, resume=True)
+    # stored before warm_epsilon: its warm flights flew the settings' own tolerance, which is
+    # not today's default, so only that resumes it
+    del old["strategy"]["simulator"]["warm_epsilon"]
+    store.create_run("older", old)
+    assert codesign("older", warm_epsilon=None).check_store(store, resume=True) is not None
+    with pytest.raises(InvalidInputError, match=r"\(strategy\.simulator\.warm_epsilon\)"):
+        codesign("older").check_store(store, resume=True)
 
 
 def test_a_simulator_over_other_parameters_is_refused():

@@ -86,6 +86,27 @@ def run_resources(
         yield opened, pool
 
 
+def _differences(stored: Mapping[str, Any], config: Mapping[str, Any]) -> list[str]:
+    """The keys where two run configs differ; a strategy's simulator settings by name."""
+    out = []
+    for k in sorted(set(config) | set(stored)):
+        a, b = stored.get(k), config.get(k)
+        if a == b:
+            continue
+        sa = a.get("simulator") if isinstance(a, Mapping) else None
+        sb = b.get("simulator") if isinstance(b, Mapping) else None
+        if k == "strategy" and isinstance(sa, Mapping) and isinstance(sb, Mapping) and sa != sb:
+            out += [
+                f"strategy.simulator.{s}"
+                for s in sorted(set(sa) | set(sb))
+                if sa.get(s) != sb.get(s)
+            ]
+            if {**a, "simulator": None} == {**b, "simulator": None}:
+                continue
+        out.append(k)
+    return out
+
+
 def check_stored_run(store: Store, run_name: str, config: Mapping[str, Any], resume: bool) -> Any:
     """The stored run ``run_name`` that a run with ``config`` would continue (None: a new one),
     checked without writing: it must not exist unless ``resume``, and a resumed run must have
@@ -105,13 +126,16 @@ def check_stored_run(store: Store, run_name: str, config: Mapping[str, Any], res
             stored.setdefault(k, v)
         strategy = stored.get("strategy")
         if isinstance(strategy, Mapping) and isinstance(strategy.get("simulator"), Mapping):
-            # simulator settings added since the run was stored match at their defaults
-            from .simulation import SimulatorSettings
+            # simulator settings added since the run was stored match at their defaults, or
+            # at what such a run flew where the default came later (SIMULATOR_KEYS_ADDED)
+            from .simulation import SIMULATOR_KEYS_ADDED, SimulatorSettings
 
-            simulator = asdict(SimulatorSettings()) | dict(strategy["simulator"])
+            simulator = (
+                asdict(SimulatorSettings()) | SIMULATOR_KEYS_ADDED | dict(strategy["simulator"])
+            )
             stored["strategy"] = dict(strategy) | {"simulator": simulator}
         if stored != dict(config):
-            diff = sorted(k for k in set(config) | set(stored) if stored.get(k) != config.get(k))
+            diff = _differences(stored, config)
             raise InvalidInputError(
                 "resume",
                 f"run {run_name!r} was made with other settings ({', '.join(diff)})",

@@ -43,6 +43,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "RIG_CONVERGENCE_N",
     "SIMULATED_PHASES",
+    "SIMULATOR_KEYS_ADDED",
     "WARM_EPSILON",
     "SimulatorSettings",
     "check_simulator",
@@ -67,6 +68,11 @@ SIMULATED_PHASES = ("space-filling", "optimize")
 #: 8.0 windows per warm rig flight against 15.9 at the study's 0.1 %, for a regret lower than
 #: the study tolerance's in 29 of 50 seeds (not decided) and lower than lab-only's in 36 of 50.
 WARM_EPSILON = 0.01
+
+#: What a run stored before a simulator setting's key existed flew, where that is not the
+#: setting's default today: warm flights at the settings' own tolerance (a resumed run is
+#: checked against it; a campaign's table, by ``settings.upgrade_mapping``).
+SIMULATOR_KEYS_ADDED: dict[str, Any] = {"warm_epsilon": None}
 
 
 def check_warm_epsilon(value: Any, field: str) -> float | None:
