@@ -57,6 +57,7 @@ __all__ = [
     "INNER_CONVERGENCE",
     "OUTER_CONVERGENCE",
     "SCHEDULE",
+    "differences",
     "printable",
     "setting",
 ]
@@ -546,16 +547,39 @@ def upgrade_config(config: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, Mapping):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def differences(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[str]:
+    """The keys (dotted, into nested tables) where two configs or space files differ.
+
+    >>> differences({"n": 2, "strategy": {"simulator": {"phase": "optimize"}}},
+    ...             {"n": 2, "strategy": {"simulator": {"phase": "space-filling"}}})
+    ['strategy.simulator.phase']
+    """
+    fa, fb = _flatten(a), _flatten(b)
+    return sorted(k for k in set(fa) | set(fb) if fa.get(k) != fb.get(k))
+
+
 def upgrade_mapping(data: Mapping[str, Any]) -> dict[str, Any]:
     """A space file's content stored by an earlier version, in today's rules: there the
     economics' ``t_exp_s`` could disagree with ``windows.experiment_s`` (it priced nothing the
     loop did); the windows' length is kept.  A ``[simulator]`` table stored before its
     ``warm_epsilon`` defaulted to 1 % has no such key: its warm flights keep the space's own
-    tolerance (``false``)."""
+    tolerance (:data:`~codesign_bo.nested.simulation.SIMULATOR_KEYS_ADDED`)."""
+    from .nested.simulation import SIMULATOR_KEYS_ADDED
+
     out = dict(data)
     sim = out.get("simulator")
-    if isinstance(sim, Mapping) and "warm_epsilon" not in sim:
-        out["simulator"] = dict(sim) | {"warm_epsilon": False}
+    if isinstance(sim, Mapping):
+        out["simulator"] = SIMULATOR_KEYS_ADDED | dict(sim)
     windows, econ = out.get("windows"), out.get("economics")
     if (
         isinstance(windows, Mapping)

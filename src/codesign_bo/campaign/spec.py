@@ -40,7 +40,7 @@ from typing import Any
 
 from ..bo.optimizer import MAX_BATCH_SIZE, BatchBayesianOptimizer
 from ..errors import InvalidInputError
-from ..settings import CoDesignSettings, printable, setting
+from ..settings import CoDesignSettings, differences, printable, setting
 from .simulator import SIMULATOR_KEYS, SimulatorSpec
 
 __all__ = ["CampaignSpec", "check_batch_size", "printable", "read_space_file"]
@@ -156,15 +156,4 @@ class CampaignSpec(CoDesignSettings):
 
     def differences(self, other: CoDesignSettings) -> list[str]:
         """The keys (dotted) where two specs differ."""
-        a, b = _flatten(self.to_mapping()), _flatten(other.to_mapping())
-        return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
-
-
-def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        if isinstance(v, Mapping):
-            out.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
+        return differences(self.to_mapping(), other.to_mapping())

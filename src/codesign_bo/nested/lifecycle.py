@@ -26,7 +26,7 @@ from typing import Any
 from ..errors import InvalidInputError
 from ..execution import make_executor
 from ..locking import OutputLock
-from ..settings import CoDesignSettings, upgrade_config
+from ..settings import CoDesignSettings, differences, upgrade_config
 from ..store import Store
 
 __all__ = ["check_stored_run", "open_store", "plant_settings", "run_resources"]
@@ -86,27 +86,6 @@ def run_resources(
         yield opened, pool
 
 
-def _differences(stored: Mapping[str, Any], config: Mapping[str, Any]) -> list[str]:
-    """The keys where two run configs differ; a strategy's simulator settings by name."""
-    out = []
-    for k in sorted(set(config) | set(stored)):
-        a, b = stored.get(k), config.get(k)
-        if a == b:
-            continue
-        sa = a.get("simulator") if isinstance(a, Mapping) else None
-        sb = b.get("simulator") if isinstance(b, Mapping) else None
-        if k == "strategy" and isinstance(sa, Mapping) and isinstance(sb, Mapping) and sa != sb:
-            out += [
-                f"strategy.simulator.{s}"
-                for s in sorted(set(sa) | set(sb))
-                if sa.get(s) != sb.get(s)
-            ]
-            if {**a, "simulator": None} == {**b, "simulator": None}:
-                continue
-        out.append(k)
-    return out
-
-
 def check_stored_run(store: Store, run_name: str, config: Mapping[str, Any], resume: bool) -> Any:
     """The stored run ``run_name`` that a run with ``config`` would continue (None: a new one),
     checked without writing: it must not exist unless ``resume``, and a resumed run must have
@@ -135,7 +114,9 @@ def check_stored_run(store: Store, run_name: str, config: Mapping[str, Any], res
             )
             stored["strategy"] = dict(strategy) | {"simulator": simulator}
         if stored != dict(config):
-            diff = _differences(stored, config)
+            diff = differences(stored, config) or sorted(  # an empty table against none
+                k for k in set(config) | set(stored) if stored.get(k) != config.get(k)
+            )
             raise InvalidInputError(
                 "resume",
                 f"run {run_name!r} was made with other settings ({', '.join(diff)})",
