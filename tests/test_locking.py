@@ -123,3 +123,42 @@ def test_a_read_only_folder_is_a_clear_error(tmp_path):
 def test_a_missing_folder_is_a_clear_error(tmp_path):
     with pytest.raises(InvalidInputError, match="cannot create the lock file"):
         OutputLock.folder(tmp_path / "missing").acquire()
+
+
+@pytest.mark.parametrize("run", ["sim-informed/b4/s0", "../escape", "a" * 400, "lab b4: ü"])
+def test_any_run_name_gives_one_lock_beside_the_store(tmp_path, run):
+    store = tmp_path / "runs.sqlite"
+    lock = OutputLock.store_run(store, run)
+    assert lock.path.parent == tmp_path and len(lock.path.name.encode()) <= 255
+    with lock:
+        assert [p.name for p in tmp_path.iterdir()] == [lock.path.name]
+        with pytest.raises(LockedError):
+            OutputLock.store_run(store, run).acquire()
+        with OutputLock.store_run(store, run + "x"):  # another name: another lock
+            pass
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_stored_run_whose_name_has_a_slash_runs_and_resumes(tmp_path):
+    from codesign_bo import ConvergenceRule, NestedCoDesign, WindowSchedule
+    from codesign_bo.plants.toy import FirstOrderToyPlant
+    from codesign_bo.store import Store
+
+    def codesign():
+        return NestedCoDesign(
+            FirstOrderToyPlant(),
+            batch_size=2,
+            schedule=WindowSchedule(settle_s=5.0, perform_s=5.0, experiment_s=50.0),
+            executor="serial",
+            store=tmp_path / "runs.sqlite",
+            run_name="lab/b2/s0",
+            convergence=ConvergenceRule(epsilon=1e-3, relative=True, max_iterations=1),
+            seed=0,
+        )
+
+    first = codesign().run()
+    again = codesign().run(resume=True)
+    assert (again.best_design, again.best_cost) == (first.best_design, first.best_cost)
+    with Store(tmp_path / "runs.sqlite") as store:
+        assert store.find_run("lab/b2/s0") is not None
+    assert sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".lock") == []

@@ -29,9 +29,11 @@ False
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import socket
+import urllib.parse
 from datetime import UTC, datetime
 from pathlib import Path
 from types import TracebackType
@@ -48,6 +50,9 @@ __all__ = ["LOCK_NAME", "LockedError", "OutputLock", "describe_holder"]
 
 #: Name of the lock file inside an output folder.
 LOCK_NAME = ".codesign-bo.lock"
+
+#: The longest file name most file systems take, in bytes.
+_MAX_FILE_NAME = 255
 
 
 class LockedError(InvalidInputError):
@@ -116,9 +121,20 @@ class OutputLock:
 
     @classmethod
     def store_run(cls, store: str | Path, run: str, *, command: str | None = None) -> OutputLock:
-        """The lock of one run of a store file (``<store>.<run>.lock`` beside it)."""
+        """The lock of one run of a store file (``<store>.<run>.lock`` beside it).
+
+        The run's name is percent-encoded in the file name (``sim-informed/b4/s0`` is
+        ``sim-informed%2Fb4%2Fs0``), so any run name gives one lock file beside the store; a
+        name too long for a file name is replaced by its SHA-256.
+
+        >>> OutputLock.store_run("/data/runs.sqlite", "lab/b4").path.name
+        'runs.sqlite.lab%2Fb4.lock'
+        """
         p = Path(store)
-        return cls(p.with_name(f"{p.name}.{run}.lock"), command=command, field="run")
+        name = urllib.parse.quote(run, safe="")
+        if len(f"{p.name}.{name}.lock".encode()) > _MAX_FILE_NAME:
+            name = hashlib.sha256(run.encode()).hexdigest()
+        return cls(p.with_name(f"{p.name}.{name}.lock"), command=command, field="run")
 
     @property
     def held(self) -> bool:
