@@ -36,29 +36,37 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-#: arm: (strategy, multi-source model, Eq. 24's n on the rig with the simulator; None: the
-#: paper's 2[, the posterior of the recommendation: SimulatorSettings.best_on[, what is
-#: simulated first: SimulatorSettings.phase[, SimulatorSettings.warm_epsilon[, simulated designs
-#: first, instead of --designs]]]]).  The ``-n2`` arms are sim-informed as it
-#: stopped before n = 1 became its default; ``ar1-ms-best`` recommends (and stops) on the
-#: multi-source posterior instead of the rig-only GP; ``ar1-opt`` runs the paper's loop in
-#: the simulator first (its first prototype is sim-transfer's); ``ar1-eps01`` stops each
-#: warm-started rig flight at a relative tolerance of 1 % (SimulatorSettings.warm_epsilon: the
-#: strategy's default since it was measured; the other arms fly the study's 0.1 %, as they were
-#: stored); ``ar1-eps01-d48`` also simulates 48 designs first instead of 12, ``ar1-eps01-opt``
-#: also optimizes the simulator first.
-ARMS = {
-    "ar1": ("sim-informed", "ar1", 1),  # the default before warm_epsilon = 0.01
-    "ar1-ms-best": ("sim-informed", "ar1", 1, "multi-source"),
-    "ar1-opt": ("sim-informed", "ar1", 1, "rig", "optimize"),
-    "ar1-eps01": ("sim-informed", "ar1", 1, "rig", "space-filling", 0.01),
-    "ar1-eps01-d48": ("sim-informed", "ar1", 1, "rig", "space-filling", 0.01, 48),
-    "ar1-eps01-opt": ("sim-informed", "ar1", 1, "rig", "optimize", 0.01),
-    "ar1-n2": ("sim-informed", "ar1", None),
-    "prior-mean": ("sim-informed", "prior-mean", 1),
-    "prior-mean-n2": ("sim-informed", "prior-mean", None),
-    "local-penalization": ("local-penalization", None, None),
-    "sim-transfer": ("sim-transfer", "prior-mean", 1),
+#: arm: (strategy, the SimulatorSettings it changes; None: no simulator).  Every arm with a
+#: simulator flies its warm-started rig flights to the study's 0.1 % (``warm_epsilon=None``)
+#: and simulates ``--designs`` designs first unless it says otherwise, so that the stored arms
+#: keep their meaning whatever the strategy's defaults become.  ``ar1`` is sim-informed as it
+#: was before warm_epsilon = 0.01 became its default; the ``-n2`` arms as it stopped before
+#: n = 1 did; ``ar1-ms-best`` recommends (and stops) on the multi-source posterior instead of
+#: the rig-only GP; ``ar1-opt`` runs the paper's loop in the simulator first (its first
+#: prototype is sim-transfer's); ``ar1-eps01`` is the default (warm rig flights to 1 %);
+#: ``ar1-eps01-d48`` also simulates 48 designs first, ``ar1-eps01-opt`` also optimizes the
+#: simulator first.
+ARMS: dict[str, tuple[str, dict[str, Any] | None]] = {
+    "ar1": ("sim-informed", {"model": "ar1", "convergence_n": 1}),
+    "ar1-ms-best": (
+        "sim-informed",
+        {"model": "ar1", "convergence_n": 1, "best_on": "multi-source"},
+    ),
+    "ar1-opt": ("sim-informed", {"model": "ar1", "convergence_n": 1, "phase": "optimize"}),
+    "ar1-eps01": ("sim-informed", {"model": "ar1", "convergence_n": 1, "warm_epsilon": 0.01}),
+    "ar1-eps01-d48": (
+        "sim-informed",
+        {"model": "ar1", "convergence_n": 1, "warm_epsilon": 0.01, "designs": 48},
+    ),
+    "ar1-eps01-opt": (
+        "sim-informed",
+        {"model": "ar1", "convergence_n": 1, "warm_epsilon": 0.01, "phase": "optimize"},
+    ),
+    "ar1-n2": ("sim-informed", {"model": "ar1", "convergence_n": None}),
+    "prior-mean": ("sim-informed", {"model": "prior-mean", "convergence_n": 1}),
+    "prior-mean-n2": ("sim-informed", {"model": "prior-mean", "convergence_n": None}),
+    "local-penalization": ("local-penalization", None),
+    "sim-transfer": ("sim-transfer", {"model": "prior-mean", "convergence_n": 1}),
 }
 
 
@@ -105,10 +113,10 @@ def run_arm(arm: str, seed: int, level: str, batch_size: int, designs: int) -> d
 
     t0 = time.perf_counter()
     problem = LevelProblem(level)
-    name, model, n, *rest = ARMS[arm]
-    more = {"designs": designs, "warm_epsilon": None}  # an arm's warm flights: the study's
-    more.update(zip(("best_on", "phase", "warm_epsilon", "designs"), rest, strict=False))
-    sim = SimulatorSettings(model=model, convergence_n=n, **more) if model else None
+    name, changes = ARMS[arm]
+    sim = None
+    if changes is not None:  # an arm's warm flights: the study's, unless it says otherwise
+        sim = SimulatorSettings(**{"designs": designs, "warm_epsilon": None, **changes})
     strategy = get_strategy(name, simulator=sim)
     codesign = NestedCoDesign(
         problem.plant(),
