@@ -1,0 +1,370 @@
+"""Where a run's regret comes from on the noisy rig: each prototype's flight against the rig's
+truth, and which of the built prototypes a recommendation picks.
+
+    python benchmarks/picking.py --arms ar1-eps01 --mismatch none,large,default --seeds 0-29 \
+        --workers 2 --out benchmarks/results/picking.jsonl --resume
+    python benchmarks/picking.py --table --out benchmarks/results/picking.jsonl \
+        --against docs/benchmark-lab:sim-transfer:default \
+        --against benchmarks/results/sim_informed_none_crash_rows.json:sim-transfer:none \
+        --against benchmarks/results/sim_informed_large_crash_rows.json:sim-transfer:large
+
+Each (arm, level, seed) is the run of ``benchmarks/sim_informed.py`` (the same task: the same
+prototypes, the same recommendation), flown with a store so that every prototype is kept: its
+design, its as-built design (the rig's build error: its simulated flight is flown there), the
+setting its rig flight chose, the flight's reported cost and standard error, and the rig's
+true cost (16 fixed flow realizations) of that setting at the nominal design, at the as-built
+design and, for the simulator's setting of its simulated flight, at the nominal design.
+
+``--table`` prints, per level:
+
+* a flight's error against the truth, in two parts: the build (the true cost as built minus
+  as designed) and the flight (the reported cost minus the true cost as built), against the
+  standard error the flight reported;
+* the regret on the rig's truth of what each rule would recommend from the same prototypes:
+  the run's own (the lowest posterior mean of the prototypes' GP with the flights' standard
+  errors as their noise), the lowest reported cost, the prototypes' GP with a learned noise
+  level, the same GP fitted at the as-built designs and asked at the nominal ones, the multi-source posterior (AR1) with learned and with the given rig noise, the
+  run's design with the simulator's setting, the prototype whose true cost as built is the
+  lowest (what flights without error, or endlessly repeated, would pick: the build error
+  remains), and the best prototype built (an oracle: what no rule can beat without building
+  more); each paired by seed with the run's own and with
+  the ``--against`` arms (sign test, as the benchmark's).
+
+The rules are applied after the run: the prototypes and the stop are the run's, only the
+final pick differs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import tempfile
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import sim_informed as si  # noqa: E402
+
+RULES = (
+    ("run", "the run's own (prototypes' GP, flights' standard errors)"),
+    ("lowest-reported", "the lowest reported cost"),
+    ("gp-learned-noise", "prototypes' GP, one learned noise level"),
+    ("gp-as-built", "prototypes' GP at their as-built designs, learned noise"),
+    ("ms-learned-noise", "multi-source posterior, learned rig noise"),
+    ("ms-given-noise", "multi-source posterior, the flights' standard errors"),
+    ("run-sim-setting", "the run's design, the simulator's setting"),
+    ("best-as-built", "the best prototype as built (oracle of the flights: endless re-flights)"),
+    ("best-built", "the best prototype built (oracle)"),
+)
+
+
+def capture(arm: str, seed: int, level: str) -> dict[str, Any]:
+    """One run of ``arm`` at ``level`` and ``seed`` with every prototype and simulated row."""
+    warnings.filterwarnings("ignore")
+    from codesign_bo.nested.codesign import NestedCoDesign
+    from codesign_bo.nested.simulation import SimulatorSettings
+    from codesign_bo.nested.strategies import get_strategy
+
+    t0 = time.perf_counter()
+    problem = si.LevelProblem(level)
+    name, changes = si.ARMS[arm]
+    sim = None
+    if changes is not None:
+        sim = SimulatorSettings(**{"designs": 12, "warm_epsilon": None, **changes})
+    run_name = f"{arm}-s{seed}"
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "run.sqlite"
+        codesign = NestedCoDesign(
+            problem.plant(),
+            settings=problem.base.codesign_settings(4, seed),
+            executor="serial",
+            select_on_executor=False,
+            strategy=get_strategy(name, simulator=sim),
+            run_name=run_name,
+            simulator=problem.base.simulator() if sim else None,
+            store=path,
+        )
+        result = codesign.run()
+        recommended = {"design": result.best_design, "control": result.best_control}
+        out = record(problem, path, run_name, recommended)
+    return {
+        "arm": arm,
+        "level": level,
+        "seed": seed,
+        **out,
+        "code": si.code_version(),
+        "wall_time_s": time.perf_counter() - t0,
+    }
+
+
+def record(problem: Any, path: Path, run_name: str, recommended: dict[str, Any]) -> dict[str, Any]:
+    """The stored run ``run_name`` of ``path``: its prototypes with their truths, its
+    simulated rows and its recommendation."""
+    from codesign_bo.store import Store
+
+    with Store(path) as store:
+        rows = {r.name: store.evaluations(r.id) for r in store.runs()}
+    flights = rows.get(f"{run_name}/simulator-flights", [])
+    prototypes = []
+    for i, e in enumerate(rows[run_name]):
+        res = e.result if isinstance(e.result, dict) else {}
+        flight = flights[i] if i < len(flights) else None
+        built = dict(flight.design) if flight is not None else None
+        sim_control = flight.control_best if flight is not None else None
+        control = e.control_best
+        prototypes.append(
+            {
+                "design": e.design,
+                "built": built,
+                "control": control,
+                "sim_control": sim_control,
+                "cost": e.cost,
+                "se": res.get("best_cost_se"),
+                "state": e.state.value,
+                "truth": problem.true_cost(e.design, control) if control else None,
+                "truth_built": problem.true_cost(built, control) if control and built else None,
+                "truth_sim_control": problem.true_cost(e.design, sim_control)
+                if sim_control
+                else None,
+            }
+        )
+    simulated = [
+        {"design": e.design, "cost": e.cost, "state": e.state.value}
+        for key in (f"{run_name}/simulator", f"{run_name}/simulator-flights")
+        for e in rows.get(key, [])
+    ]
+    return {
+        "J*": problem.optimum_cost,
+        "recommended": recommended,
+        "prototypes": prototypes,
+        "simulated": simulated,
+    }
+
+
+# ------------------------------------------------------------------------------ the rules
+def _unit(designs: list[dict[str, float]]) -> Any:
+    import torch
+
+    from codesign_bo.plants.bat import BatLabPlant
+
+    space = BatLabPlant().plant_space
+    return torch.tensor(
+        [
+            [
+                (d[n] - space.lower[i]) / (space.upper[i] - space.lower[i])
+                for i, n in enumerate(space.names)
+            ]
+            for d in designs
+        ],
+        dtype=torch.float64,
+    )
+
+
+def pick(run: dict[str, Any], rule: str) -> tuple[dict[str, Any], float | None]:
+    """The prototype ``rule`` recommends from ``run`` and the truth of its recommendation."""
+    import torch
+
+    from codesign_bo.bo.multisource import fit_multisource
+    from codesign_bo.bo.surrogate import fit_gp
+
+    protos = run["prototypes"]
+    done = [p for p in protos if p["state"] == "complete" and p["control"]]
+    if rule == "run":
+        rec = run["recommended"]
+        p = next(p for p in done if p["design"] == rec["design"])
+        return p, p["truth"]
+    if rule == "lowest-reported":
+        p = min(done, key=lambda p: p["cost"])
+        return p, p["truth"]
+    if rule == "best-built":
+        p = min(done, key=lambda p: math.inf if p["truth"] is None else p["truth"])
+        return p, p["truth"]
+    if rule == "best-as-built":
+        built = [p for p in done if p["truth_built"] is not None]
+        p = min(built, key=lambda p: p["truth_built"])
+        return p, p["truth"]
+    if rule == "run-sim-setting":
+        p, _ = pick(run, "run")
+        return p, p["truth_sim_control"]
+    failed = [p for p in protos if p["state"] == "failed"]
+    costs = [p["cost"] for p in done] + [max(p["cost"] for p in done)] * len(failed)
+    X = _unit([p["design"] for p in done + failed])
+    R = -torch.tensor(costs, dtype=torch.float64)
+    ses = [p["se"] for p in done if p["se"]]
+    pooled = statistics.median(ses) if ses else 0.0
+    Yvar = torch.tensor(
+        [(p["se"] or pooled) ** 2 for p in done] + [pooled**2] * len(failed), dtype=torch.float64
+    ).clamp_min(1e-6)
+    if len(costs) < 2:
+        return done[0], done[0]["truth"]
+    with torch.random.fork_rng():
+        torch.manual_seed(0)
+        if rule in ("gp-learned-noise", "gp-as-built"):
+            if rule == "gp-as-built":  # measured as built, asked as designed
+                X = _unit([p["built"] or p["design"] for p in done + failed])
+            model = fit_gp(X, R)
+            with torch.no_grad():
+                mean = model.posterior(_unit([p["design"] for p in done])).mean.reshape(-1)
+        else:
+            sims = run["simulated"]
+            worst = max(r["cost"] for r in sims if r["state"] == "complete")
+            rows = [r for r in sims if r["state"] in ("complete", "failed")]
+            Xs = _unit([r["design"] for r in rows])
+            Rs = -torch.tensor(
+                [r["cost"] if r["state"] == "complete" else worst for r in rows],
+                dtype=torch.float64,
+            )
+            given = Yvar if rule == "ms-given-noise" else None
+            model = fit_multisource(Xs, Rs, X, R, model="ar1", Yvar=given)
+            with torch.no_grad():
+                mean = model.marginals(X[: len(done)])[0].reshape(-1)
+    p = done[int(mean.argmax())]
+    return p, p["truth"]
+
+
+def table(runs: list[dict[str, Any]], against: list[tuple[str, str, list[dict[str, Any]]]]) -> str:
+    from codesign_bo.benchmark.statistics import ALPHA, seeds_to_decide
+    from codesign_bo.benchmark.statistics import paired as sign_test
+
+    lines = []
+    for level in ("default", "none", "large"):
+        mine = sorted((r for r in runs if r["level"] == level), key=lambda r: r["seed"])
+        if not mine:
+            continue
+        j_star = mine[0]["J*"]
+        others = [(name, theirs) for name, lv, theirs in against if lv == level]
+        protos = [p for r in mine for p in r["prototypes"] if p["truth"] is not None]
+        both = [p for p in protos if p["truth_built"] is not None]
+        build = [p["truth_built"] - p["truth"] for p in both]
+        flight = [p["cost"] - p["truth_built"] for p in both]
+        ratio = [abs(p["cost"] - p["truth_built"]) / p["se"] for p in both if p["se"]]
+        lines += [
+            f"\n### mismatch {level}: {len(mine)} seeds, {len(protos)} prototypes that flew "
+            f"(1 % of J*_rig = {0.01 * j_star:.3f})\n",
+            "| part of a flight's error | mean | standard deviation | median of the absolute |",
+            "|---|---|---|---|",
+            *(
+                f"| {what} | {statistics.mean(xs):+.3f} | {statistics.pstdev(xs):.3f} | "
+                f"{statistics.median(abs(x) for x in xs):.3f} |"
+                for what, xs in (
+                    ("build: true cost as built minus as designed", build),
+                    ("flight: reported cost minus true cost as built", flight),
+                    (
+                        "both: reported cost minus true cost as designed",
+                        [p["cost"] - p["truth"] for p in both],
+                    ),
+                )
+            ),
+            f"\nThe flights' reported standard error: median {statistics.median(p['se'] for p in both if p['se']):.3f}; "
+            f"the flight part is {statistics.median(ratio):.1f} standard errors (median of the "
+            f"absolute), and more than 2 in {sum(x > 2 for x in ratio)} of {len(ratio)}.\n",
+            "| rule | regret (median; does not fly = worst) | within 1 % | does not fly | "
+            "against the run's own: lower / higher (p) | "
+            + " | ".join(f"against {a}: lower / higher (p), seeds to decide" for a, _ in others)
+            + " |",
+            "|---|---|---|---|---|" + "---|" * len(others),
+        ]
+        regrets: dict[str, list[dict[str, Any]]] = {}
+        for rule, _ in RULES:
+            regrets[rule] = []
+            for r in mine:
+                _, truth = pick(r, rule)
+                regret = None if truth is None else truth - j_star
+                regrets[rule].append({"seed": r["seed"], "regret": regret})
+        for rule, what in RULES:
+            xs = [math.inf if x["regret"] is None else x["regret"] for x in regrets[rule]]
+            t = sign_test(regrets[rule], regrets["run"], "regret")
+            cells = [
+                f"{what}",
+                f"{statistics.median(xs):.3f}"
+                if math.isfinite(statistics.median(xs))
+                else "does not fly",
+                f"{sum(x < 0.01 * j_star for x in xs)} of {len(xs)}",
+                f"{sum(math.isinf(x) for x in xs)}",
+                "" if rule == "run" else f"{t['lower']} / {t['higher']} ({t['p']:.2g})",
+            ]
+            for _, theirs in others:
+                u = sign_test(regrets[rule], theirs, "regret")
+                n = seeds_to_decide(u)
+                decide = "decided" if u["p"] < ALPHA else (f"about {n}" if n else "none would")
+                cells.append(f"{u['lower']} / {u['higher']} ({u['p']:.2g}), {decide}")
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _against(spec: str) -> tuple[str, str, list[dict[str, Any]]]:
+    path, arm, level = spec.rsplit(":", 2)
+    if Path(path).is_dir():  # a bat-lab benchmark directory: its default-mismatch cells
+        runs = si.benchmark_runs(Path(path), 4)
+    else:
+        runs = json.loads(Path(path).read_text())["runs"]
+    mine = [r for r in runs if r["arm"] == arm and r.get("level", "default") == level]
+    if not mine:
+        raise SystemExit(f"error: --against: no runs of {arm} at {level} in {path}")
+    return f"{arm} ({level})", level, [{"seed": r["seed"], "regret": r["regret"]} for r in mine]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--arms", default="ar1-eps01")
+    ap.add_argument("--mismatch", default="none")
+    ap.add_argument("--seeds", default="0-2")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", default="benchmarks/results/picking.jsonl")
+    ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--table", action="store_true", help="print the stored results as markdown")
+    ap.add_argument(
+        "--against",
+        action="append",
+        default=[],
+        metavar="PATH:ARM:LEVEL",
+        help="--table: pair each rule with this arm's runs at LEVEL of a sim_informed.py "
+        "results file or of a bat-lab benchmark directory (default mismatch); repeatable",
+    )
+    a = ap.parse_args()
+    path = Path(a.out)
+    stored = [json.loads(x) for x in path.read_text().splitlines()] if path.is_file() else []
+    if a.table:
+        warnings.filterwarnings("ignore")
+        print(table(stored, [_against(s) for s in a.against]))
+        return
+    if not 1 <= a.workers <= 2:
+        raise SystemExit("error: --workers: at most 2 on this machine")
+    arms = [x for x in a.arms.split(",") if x]
+    bad = [x for x in arms if x not in si.ARMS or si.ARMS[x][1] is None]
+    if bad:
+        raise SystemExit(f"error: --arms: {', '.join(bad)}: not an arm with a simulator")
+    if not a.resume and stored:
+        raise SystemExit(f"error: --out: {path} has runs; give --resume to add to them")
+    done = {(r["arm"], r["level"], r["seed"]) for r in stored}
+    tasks = [
+        (arm, seed, level)
+        for level in a.mismatch.split(",")
+        for arm in arms
+        for seed in si._seeds(a.seeds)
+        if (arm, level, seed) not in done
+    ]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(a.workers) as pool:
+        futures = [pool.submit(capture, *t) for t in tasks]
+        for i, f in enumerate(as_completed(futures), 1):
+            r = f.result()
+            with path.open("a") as fh:  # one line per run as it finishes: a kill loses none
+                fh.write(json.dumps(r) + "\n")
+            print(
+                f"{i}/{len(tasks)} {r['arm']} {r['level']} seed {r['seed']} ({time.perf_counter() - t0:.0f} s)",
+                flush=True,
+            )
+    print(f"{len(tasks)} runs in {time.perf_counter() - t0:.0f} s into {path}")
+
+
+if __name__ == "__main__":
+    main()
