@@ -45,7 +45,7 @@ from typing import Any
 #: the rig-only GP; ``ar1-opt`` runs the paper's loop in the simulator first (its first
 #: prototype is sim-transfer's); ``ar1-eps01`` is the default (warm rig flights to 1 %);
 #: ``ar1-eps01-d48`` also simulates 48 designs first, ``ar1-eps01-opt`` also optimizes the
-#: simulator first.
+#: simulator first, ``ar1-eps01-n2`` stops by the paper's n = 2.
 ARMS: dict[str, tuple[str, dict[str, Any] | None]] = {
     "ar1": ("sim-informed", {"model": "ar1", "convergence_n": 1}),
     "ar1-ms-best": (
@@ -63,6 +63,10 @@ ARMS: dict[str, tuple[str, dict[str, Any] | None]] = {
         {"model": "ar1", "convergence_n": 1, "warm_epsilon": 0.01, "phase": "optimize"},
     ),
     "ar1-n2": ("sim-informed", {"model": "ar1", "convergence_n": None}),
+    "ar1-eps01-n2": (
+        "sim-informed",
+        {"model": "ar1", "convergence_n": None, "warm_epsilon": 0.01},
+    ),
     "prior-mean": ("sim-informed", {"model": "prior-mean", "convergence_n": 1}),
     "prior-mean-n2": ("sim-informed", {"model": "prior-mean", "convergence_n": None}),
     "local-penalization": ("local-penalization", None),
