@@ -68,29 +68,11 @@ RULES = (
 def capture(arm: str, seed: int, level: str) -> dict[str, Any]:
     """One run of ``arm`` at ``level`` and ``seed`` with every prototype and simulated row."""
     warnings.filterwarnings("ignore")
-    from codesign_bo.nested.codesign import NestedCoDesign
-    from codesign_bo.nested.simulation import SimulatorSettings
-    from codesign_bo.nested.strategies import get_strategy
-
     t0 = time.perf_counter()
-    problem = si.LevelProblem(level)
-    name, changes = si.ARMS[arm]
-    sim = None
-    if changes is not None:
-        sim = SimulatorSettings(**{"designs": 12, "warm_epsilon": None, **changes})
     run_name = f"{arm}-s{seed}"
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "run.sqlite"
-        codesign = NestedCoDesign(
-            problem.plant(),
-            settings=problem.base.codesign_settings(4, seed),
-            executor="serial",
-            select_on_executor=False,
-            strategy=get_strategy(name, simulator=sim),
-            run_name=run_name,
-            simulator=problem.base.simulator() if sim else None,
-            store=path,
-        )
+        problem, codesign = si.arm_codesign(arm, seed, level, 4, 12, run_name=run_name, store=path)
         result = codesign.run()
         recommended = {"design": result.best_design, "control": result.best_control}
         out = record(problem, path, run_name, recommended)
@@ -154,17 +136,7 @@ def _unit(designs: list[dict[str, float]]) -> Any:
 
     from codesign_bo.plants.bat import BatLabPlant
 
-    space = BatLabPlant().plant_space
-    return torch.tensor(
-        [
-            [
-                (d[n] - space.lower[i]) / (space.upper[i] - space.lower[i])
-                for i, n in enumerate(space.names)
-            ]
-            for d in designs
-        ],
-        dtype=torch.float64,
-    )
+    return torch.from_numpy(BatLabPlant().plant_space.to_unit(designs))
 
 
 def pick(run: dict[str, Any], rule: str) -> tuple[dict[str, Any], float | None]:

@@ -105,32 +105,49 @@ class LevelProblem:
         return self.base.cost_parameters(joint)
 
 
+def arm_codesign(
+    arm: str,
+    seed: int,
+    level: str,
+    batch_size: int,
+    designs: int,
+    *,
+    run_name: str | None = None,
+    store: Any = None,
+) -> tuple[LevelProblem, Any]:
+    """The task of one (arm, seed) at ``level``: its problem and its ``NestedCoDesign``."""
+    from codesign_bo.nested.codesign import NestedCoDesign
+    from codesign_bo.nested.simulation import SimulatorSettings
+    from codesign_bo.nested.strategies import get_strategy
+
+    problem = LevelProblem(level)
+    name, changes = ARMS[arm]
+    sim = None
+    if changes is not None:  # an arm's warm flights: the study's, unless it says otherwise
+        sim = SimulatorSettings(**{"designs": designs, "warm_epsilon": None, **changes})
+    codesign = NestedCoDesign(
+        problem.plant(),
+        settings=problem.base.codesign_settings(batch_size, seed),
+        executor="serial",
+        select_on_executor=False,
+        strategy=get_strategy(name, simulator=sim),
+        run_name=run_name or f"{arm}/s{seed}",
+        simulator=problem.base.simulator() if sim else None,
+        store=store,
+    )
+    return problem, codesign
+
+
 def run_arm(arm: str, seed: int, level: str, batch_size: int, designs: int) -> dict[str, Any]:
     """One (arm, seed) run to its stop; its metrics."""
     import warnings
 
     warnings.filterwarnings("ignore")
     from codesign_bo.benchmark.tasks import metrics_of
-    from codesign_bo.nested.codesign import Callbacks, NestedCoDesign
-    from codesign_bo.nested.simulation import SimulatorSettings
-    from codesign_bo.nested.strategies import get_strategy
+    from codesign_bo.nested.codesign import Callbacks
 
     t0 = time.perf_counter()
-    problem = LevelProblem(level)
-    name, changes = ARMS[arm]
-    sim = None
-    if changes is not None:  # an arm's warm flights: the study's, unless it says otherwise
-        sim = SimulatorSettings(**{"designs": designs, "warm_epsilon": None, **changes})
-    strategy = get_strategy(name, simulator=sim)
-    codesign = NestedCoDesign(
-        problem.plant(),
-        settings=problem.base.codesign_settings(batch_size, seed),
-        executor="serial",
-        select_on_executor=False,
-        strategy=strategy,
-        run_name=f"{arm}/s{seed}",
-        simulator=problem.base.simulator() if sim else None,
-    )
+    problem, codesign = arm_codesign(arm, seed, level, batch_size, designs)
     windows = [0]
 
     def on_evaluation(e: Any, res: dict[str, Any]) -> None:
