@@ -398,3 +398,27 @@ def test_every_field_has_a_key_and_a_check():
     keys = [f.metadata["key"] for f in fields(CoDesignSettings)]
     assert len(keys) == len(set(keys))
     assert all(callable(f.metadata["check"]) for f in fields(CoDesignSettings))
+
+
+_LEAVES = st.one_of(st.none(), st.booleans(), st.integers(-3, 3), st.sampled_from(["a", "b"]))
+_TABLES = st.recursive(
+    st.dictionaries(st.sampled_from("xyz"), _LEAVES, max_size=3),
+    lambda inner: st.dictionaries(st.sampled_from("xyz"), st.one_of(_LEAVES, inner), max_size=3),
+    max_leaves=8,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(_TABLES, _TABLES)
+def test_differences_names_a_key_exactly_when_two_configs_differ(a, b):
+    from codesign_bo.settings import differences
+
+    named = differences(a, b)
+    assert (named == []) == (a == b)
+    assert named == differences(b, a)
+    for key in named:  # each named key leads to a place where the two differ
+        x, y = a, b
+        for part in key.split("."):
+            x = x.get(part, "missing") if isinstance(x, dict) else "missing"
+            y = y.get(part, "missing") if isinstance(y, dict) else "missing"
+        assert x != y

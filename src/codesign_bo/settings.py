@@ -550,22 +550,29 @@ def upgrade_config(config: Mapping[str, Any]) -> dict[str, Any]:
 def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in d.items():
-        if isinstance(v, Mapping):
+        if isinstance(v, Mapping) and v:
             out.update(_flatten(v, f"{prefix}{k}."))
-        else:
+        else:  # a value, or an empty table (itself a value: it differs from no table)
             out[f"{prefix}{k}"] = v
     return out
 
 
+_MISSING = object()
+
+
 def differences(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[str]:
-    """The keys (dotted, into nested tables) where two configs or space files differ.
+    """The keys (dotted, into nested tables) where two configs or space files differ; a key
+    that one of them lacks differs, whatever the other holds there (``None`` or an empty
+    table too), so two mappings differ exactly where this names a key.
 
     >>> differences({"n": 2, "strategy": {"simulator": {"phase": "optimize"}}},
     ...             {"n": 2, "strategy": {"simulator": {"phase": "space-filling"}}})
     ['strategy.simulator.phase']
+    >>> differences({"n": 2, "strategy": None}, {"n": 2}), differences({"s": {}}, {})
+    (['strategy'], ['s'])
     """
     fa, fb = _flatten(a), _flatten(b)
-    return sorted(k for k in set(fa) | set(fb) if fa.get(k) != fb.get(k))
+    return sorted(k for k in set(fa) | set(fb) if fa.get(k, _MISSING) != fb.get(k, _MISSING))
 
 
 def upgrade_mapping(data: Mapping[str, Any]) -> dict[str, Any]:

@@ -114,11 +114,9 @@ def check_stored_run(store: Store, run_name: str, config: Mapping[str, Any], res
             )
             stored["strategy"] = dict(strategy) | {"simulator": simulator}
         if stored != dict(config):
-            diff = differences(stored, config) or sorted(  # an empty table against none
-                k for k in set(config) | set(stored) if stored.get(k) != config.get(k)
-            )
             raise InvalidInputError(
                 "resume",
-                f"run {run_name!r} was made with other settings ({', '.join(diff)})",
+                f"run {run_name!r} was made with other settings "
+                f"({', '.join(differences(stored, config))})",
             )
     return run
