@@ -69,13 +69,12 @@ def capture(arm: str, seed: int, level: str) -> dict[str, Any]:
     """One run of ``arm`` at ``level`` and ``seed`` with every prototype and simulated row."""
     warnings.filterwarnings("ignore")
     t0 = time.perf_counter()
-    run_name = f"{arm}-s{seed}"
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "run.sqlite"
-        problem, codesign = si.arm_codesign(arm, seed, level, 4, 12, run_name=run_name, store=path)
+        problem, codesign = si.arm_codesign(arm, seed, level, 4, 12, store=path)
         result = codesign.run()
         recommended = {"design": result.best_design, "control": result.best_control}
-        out = record(problem, path, run_name, recommended)
+        out = record(problem, path, codesign.run_name, recommended)
     return {
         "arm": arm,
         "level": level,

@@ -112,10 +112,10 @@ def arm_codesign(
     batch_size: int,
     designs: int,
     *,
-    run_name: str | None = None,
     store: Any = None,
 ) -> tuple[LevelProblem, Any]:
-    """The task of one (arm, seed) at ``level``: its problem and its ``NestedCoDesign``."""
+    """The task of one (arm, seed) at ``level``: its problem and its ``NestedCoDesign`` (run
+    ``<arm>/s<seed>``, in ``store`` if given)."""
     from codesign_bo.nested.codesign import NestedCoDesign
     from codesign_bo.nested.simulation import SimulatorSettings
     from codesign_bo.nested.strategies import get_strategy
@@ -131,7 +131,7 @@ def arm_codesign(
         executor="serial",
         select_on_executor=False,
         strategy=get_strategy(name, simulator=sim),
-        run_name=run_name or f"{arm}/s{seed}",
+        run_name=f"{arm}/s{seed}",
         simulator=problem.base.simulator() if sim else None,
         store=store,
     )
