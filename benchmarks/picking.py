@@ -60,6 +60,9 @@ RULES = (
     ("ms-learned-noise", "multi-source posterior, learned rig noise"),
     ("ms-given-noise", "multi-source posterior, the flights' standard errors"),
     ("run-sim-setting", "the run's design, the simulator's setting"),
+    ("gp-scaled-se", "prototypes' GP, the flights' standard errors times a fitted factor"),
+    ("gp-extra-noise", "prototypes' GP, the flights' standard errors plus a fitted noise"),
+    ("ms-scaled-se", "multi-source posterior, the flights' standard errors times a fitted factor"),
     ("best-as-built", "the best prototype as built (oracle of the flights: endless re-flights)"),
     ("best-built", "the best prototype built (oracle)"),
 )
@@ -138,6 +141,17 @@ def _unit(designs: list[dict[str, float]]) -> Any:
     return torch.from_numpy(BatLabPlant().plant_space.to_unit(designs))
 
 
+#: the factors a flight's noise variance is multiplied by (``*-scaled-se``) or the multiples of
+#: the median variance added to it (``gp-extra-noise``), the one of the highest marginal
+#: likelihood taken
+VARIANCE_FACTORS = (1.0, 2.0, 4.0, 8.0, 16.0)
+EXTRA_VARIANCES = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
+
+
+def _most_likely(fits: list[tuple[float, Any]]) -> Any:
+    return max(fits, key=lambda f: f[0])[1]
+
+
 def pick(run: dict[str, Any], rule: str) -> tuple[dict[str, Any], float | None]:
     """The prototype ``rule`` recommends from ``run`` and the truth of its recommendation."""
     import torch
@@ -177,21 +191,36 @@ def pick(run: dict[str, Any], rule: str) -> tuple[dict[str, Any], float | None]:
         return done[0], done[0]["truth"]
     with torch.random.fork_rng():
         torch.manual_seed(0)
-        if rule in ("gp-learned-noise", "gp-as-built"):
+        if rule in ("gp-scaled-se", "gp-extra-noise"):
+            from codesign_bo.bo.surrogate import log_marginal_likelihood
+
+            n = len(costs)
+            variances = (
+                [Yvar * c for c in VARIANCE_FACTORS]
+                if rule == "gp-scaled-se"
+                else [Yvar + a * float(Yvar.median()) for a in EXTRA_VARIANCES]
+            )
+            # the same outcomes in every fit: their per-point likelihoods compare
+            models = [fit_gp(X, R, Yvar=v) for v in variances]
+            model = _most_likely([(n * log_marginal_likelihood(m), m) for m in models])
+            with torch.no_grad():
+                mean = model.posterior(X[: len(done)]).mean.reshape(-1)
+        elif rule == "ms-scaled-se":
+            Xs, Rs = _simulated(run)
+            models = [
+                fit_multisource(Xs, Rs, X, R, model="ar1", Yvar=Yvar * c) for c in VARIANCE_FACTORS
+            ]
+            model = _most_likely([(m.info["log_likelihood"], m) for m in models])
+            with torch.no_grad():
+                mean = model.marginals(X[: len(done)])[0].reshape(-1)
+        elif rule in ("gp-learned-noise", "gp-as-built"):
             if rule == "gp-as-built":  # measured as built, asked as designed
                 X = _unit([p["built"] or p["design"] for p in done + failed])
             model = fit_gp(X, R)
             with torch.no_grad():
                 mean = model.posterior(_unit([p["design"] for p in done])).mean.reshape(-1)
         else:
-            sims = run["simulated"]
-            worst = max(r["cost"] for r in sims if r["state"] == "complete")
-            rows = [r for r in sims if r["state"] in ("complete", "failed")]
-            Xs = _unit([r["design"] for r in rows])
-            Rs = -torch.tensor(
-                [r["cost"] if r["state"] == "complete" else worst for r in rows],
-                dtype=torch.float64,
-            )
+            Xs, Rs = _simulated(run)
             given = Yvar if rule == "ms-given-noise" else None
             model = fit_multisource(Xs, Rs, X, R, model="ar1", Yvar=given)
             with torch.no_grad():
@@ -200,10 +229,30 @@ def pick(run: dict[str, Any], rule: str) -> tuple[dict[str, Any], float | None]:
     return p, p["truth"]
 
 
-def table(runs: list[dict[str, Any]], against: list[tuple[str, str, list[dict[str, Any]]]]) -> str:
+def _simulated(run: dict[str, Any]) -> tuple[Any, Any]:
+    """The run's simulated rows as unit-cube inputs and rewards (failed: the worst cost)."""
+    import torch
+
+    sims = run["simulated"]
+    worst = max(r["cost"] for r in sims if r["state"] == "complete")
+    rows = [r for r in sims if r["state"] in ("complete", "failed")]
+    Xs = _unit([r["design"] for r in rows])
+    Rs = -torch.tensor(
+        [r["cost"] if r["state"] == "complete" else worst for r in rows], dtype=torch.float64
+    )
+    return Xs, Rs
+
+
+def table(
+    runs: list[dict[str, Any]],
+    against: list[tuple[str, str, list[dict[str, Any]]]],
+    rules: list[str] | None = None,
+) -> str:
+    """The markdown tables of ``--table`` (``rules``: these rules only, beside the run's own)."""
     from codesign_bo.benchmark.statistics import ALPHA, seeds_to_decide
     from codesign_bo.benchmark.statistics import paired as sign_test
 
+    chosen = [(r, w) for r, w in RULES if rules is None or r == "run" or r in rules]
     lines = []
     for level in ("default", "none", "large"):
         mine = sorted((r for r in runs if r["level"] == level), key=lambda r: r["seed"])
@@ -243,13 +292,13 @@ def table(runs: list[dict[str, Any]], against: list[tuple[str, str, list[dict[st
             "|---|---|---|---|---|" + "---|" * len(others),
         ]
         regrets: dict[str, list[dict[str, Any]]] = {}
-        for rule, _ in RULES:
+        for rule, _ in chosen:
             regrets[rule] = []
             for r in mine:
                 _, truth = pick(r, rule)
                 regret = None if truth is None else truth - j_star
                 regrets[rule].append({"seed": r["seed"], "regret": regret})
-        for rule, what in RULES:
+        for rule, what in chosen:
             xs = [math.inf if x["regret"] is None else x["regret"] for x in regrets[rule]]
             t = sign_test(regrets[rule], regrets["run"], "regret")
             cells = [
@@ -299,12 +348,19 @@ def main() -> None:
         help="--table: pair each rule with this arm's runs at LEVEL of a sim_informed.py "
         "results file or of a bat-lab benchmark directory (default mismatch); repeatable",
     )
+    ap.add_argument(
+        "--rules", default=None, help="--table: these rules only (comma-separated), and the run's"
+    )
     a = ap.parse_args()
     path = Path(a.out)
     stored = [json.loads(x) for x in path.read_text().splitlines()] if path.is_file() else []
     if a.table:
         warnings.filterwarnings("ignore")
-        print(table(stored, [_against(s) for s in a.against]))
+        rules = None if a.rules is None else [x for x in a.rules.split(",") if x]
+        unknown = sorted(set(rules or ()) - {r for r, _ in RULES})
+        if unknown:
+            raise SystemExit(f"error: --rules: {', '.join(unknown)}: not a rule")
+        print(table(stored, [_against(s) for s in a.against], rules))
         return
     if not 1 <= a.workers <= 2:
         raise SystemExit("error: --workers: at most 2 on this machine")

@@ -456,6 +456,8 @@ class NestedCoDesign:
             while True:
                 todo = journal.pending()
                 if not todo:
+                    if self.simulator is not None:
+                        self._trust(store, run_id, executor)
                     if self.simulator is not None:  # the simulated points so far (the
                         # posterior best of Eq. 24 and the next batch are on them)
                         journal.settings.update(self._sim.optimizer_settings(self.strategy))
@@ -585,6 +587,8 @@ class NestedCoDesign:
                 "windows_per_flight": flown,
                 "model": self.strategy.simulator.model,
             }
+            if self.strategy.simulator.trusted_designs is not None:
+                simulations["trusted"] = self._sim.trusted()
         return CoDesignResult(
             run_name=self.run_name,
             batch_size=self.batch_size,
@@ -630,9 +634,44 @@ class NestedCoDesign:
             phase.run(resume=store.find_run(books.phase_name) is not None)
             return
         todo = books.phase_todo(lambda: simulated_designs(self.plant_space, sim.designs, self.seed))
+        self._simulate_designs(executor, todo)
+
+    def _trust(self, store: Store, run_id: int, executor: Executor) -> None:
+        """``SimulatorSettings.trusted_designs``: once the first iteration's prototypes have
+        all flown, and before the next batch is chosen, the designs added when they agree with
+        their simulated flights (decided once, from the stored prototypes: a resumed run
+        decides the same and finishes the designs a kill left)."""
+        from .simulation import simulated_designs, trusts_simulator
+
+        sim = self.strategy.simulator
+        if sim.trusted_designs is None:
+            return
+        books = self._sim
+        if not books.trusted():
+            evals = store.evaluations(run_id)
+            first = min((e.iteration for e in evals), default=None)
+            if first is None or any(e.iteration != first for e in evals):
+                return  # nothing flown yet, or decided (not trusted) before the next batch
+            if not trusts_simulator(evals, sim.trust_tolerance):
+                return
+        todo = books.trusted_todo(
+            lambda: simulated_designs(self.plant_space, sim.trusted_designs, self.seed)[
+                sim.designs :
+            ]
+        )
+        # design k of the trusted_designs is tuned as with designs=trusted_designs
+        self._simulate_designs(executor, todo, first=sim.designs)
+
+    def _simulate_designs(self, executor: Executor, todo: list[Any], first: int = 0) -> None:
+        """Tune each of the simulated designs ``todo`` in the simulator (into the books);
+        ``first``: the index of the batch's first design among all simulated designs."""
+        books = self._sim
         futures = {
             executor.submit(
-                evaluate_design, self.simulator, e.design, self._simulator_tuner(0, e.index)
+                evaluate_design,
+                self.simulator,
+                e.design,
+                self._simulator_tuner(0, first + e.index),
             ): e
             for e in todo
         }

@@ -44,6 +44,7 @@ __all__ = [
     "RIG_CONVERGENCE_N",
     "SIMULATED_PHASES",
     "SIMULATOR_KEYS_ADDED",
+    "TRUST_TOLERANCE",
     "WARM_EPSILON",
     "SimulatorSettings",
     "check_simulator",
@@ -51,6 +52,7 @@ __all__ = [
     "rig_convergence",
     "evaluate_with_simulator",
     "simulated_designs",
+    "trusts_simulator",
     "window_rows",
 ]
 
@@ -68,6 +70,12 @@ SIMULATED_PHASES = ("space-filling", "optimize")
 #: 8.0 windows per warm rig flight against 15.9 at the study's 0.1 %, for a regret lower than
 #: the study tolerance's in 29 of 50 seeds (not decided) and lower than lab-only's in 36 of 50.
 WARM_EPSILON = 0.01
+
+#: The relative gap between a first prototype's rig cost and its simulated flight's under
+#: which ``SimulatorSettings.trusted_designs`` trusts the simulator (on ``bat-lab``, seeds 0 to
+#: 29: the largest gap of the first two prototypes was 0.012 to 0.109 at mismatch ``none``,
+#: 0.090 and more at the default, 0.118 and more at ``large``; ``docs/sim-informed.md``).
+TRUST_TOLERANCE = 0.08
 
 #: What a run stored before a simulator setting's key existed flew, where that is not the
 #: setting's default today: warm flights at the settings' own tolerance (a resumed run is
@@ -137,6 +145,14 @@ class SimulatorSettings:
     default: ``designs`` scrambled Sobol designs) or ``"optimize"`` (the paper's loop run in
     the simulator to its own stop, as ``sim-transfer`` runs it; ``designs`` is then unused), so
     that the first prototype is the simulator's optimum.
+    ``trusted_designs``: once the first prototypes (the first iteration) have all flown and
+    each one's rig cost is within ``trust_tolerance`` (relative) of its simulated flight's
+    (the same body as built), simulate more space-filling designs, up to ``trusted_designs``
+    in all, before the next batch is chosen (``None``, the default: never).  The simulator is
+    then trusted as far as the rig has checked it: a denser simulator surface, where the first
+    prototypes say the model is right.  The first iteration's gap tells the mismatch levels of
+    ``bat-lab`` apart (``docs/sim-informed.md``, "Trusting the simulator once the first
+    prototypes agree").
     ``warm_epsilon``: the relative tolerance of Eq. 24 in a warm-started rig flight's inner
     loop (the default :data:`WARM_EPSILON`, 1 %; ``None``: the settings' own, 0.1 % in the
     study); a flight the simulator could not warm-start keeps the settings' own.  The simulated
@@ -153,6 +169,8 @@ class SimulatorSettings:
     best_on: str = "rig"
     phase: str = "space-filling"
     warm_epsilon: float | None = WARM_EPSILON
+    trusted_designs: int | None = None
+    trust_tolerance: float = TRUST_TOLERANCE
 
     def __post_init__(self) -> None:
         from ..bo.optimizer import BEST_ON
@@ -186,6 +204,29 @@ class SimulatorSettings:
             raise InvalidInputError(
                 "simulator.convergence_n", f"must be None or an integer >= 1, got {n!r}"
             )
+        t = self.trusted_designs
+        if t is not None:
+            if isinstance(t, bool) or not isinstance(t, int) or t <= self.designs:
+                raise InvalidInputError(
+                    "simulator.trusted_designs",
+                    f"must be None or an integer above designs ({self.designs}), got {t!r}",
+                )
+            if self.optimizes_first:
+                raise InvalidInputError(
+                    "simulator.trusted_designs",
+                    "adds space-filling designs: it needs phase='space-filling' and no transfer",
+                )
+        tol = self.trust_tolerance
+        if (
+            isinstance(tol, bool)
+            or not isinstance(tol, int | float)
+            or not math.isfinite(tol)
+            or tol <= 0
+        ):
+            raise InvalidInputError(
+                "simulator.trust_tolerance", f"must be a number > 0, got {tol!r}"
+            )
+        object.__setattr__(self, "trust_tolerance", float(tol))
 
     @property
     def optimizes_first(self) -> bool:
@@ -329,6 +370,31 @@ def evaluate_with_simulator(
     return out
 
 
+def trusts_simulator(prototypes: list[Any], tolerance: float) -> bool:
+    """Whether the first iteration's ``prototypes`` (stored evaluations) say the simulator can
+    be trusted: each one flew, its simulated flight too, and its rig cost is within
+    ``tolerance`` (relative) of the simulated flight's.
+
+    >>> from types import SimpleNamespace as P
+    >>> ok = P(state=P(value="complete"), cost=10.5, result={"simulated": {"best_cost": 10.0}})
+    >>> far = P(state=P(value="complete"), cost=12.0, result={"simulated": {"best_cost": 10.0}})
+    >>> trusts_simulator([ok], 0.08), trusts_simulator([ok, far], 0.08), trusts_simulator([], 0.08)
+    (True, False, False)
+    """
+    if not prototypes:
+        return False
+    for e in prototypes:
+        sim = (e.result or {}).get("simulated") if isinstance(e.result, dict) else None
+        sim_cost = sim.get("best_cost") if isinstance(sim, Mapping) else None
+        if e.state.value != "complete" or e.cost is None or sim_cost is None:
+            return False
+        if not (math.isfinite(e.cost) and math.isfinite(sim_cost)):
+            return False
+        if abs(e.cost - sim_cost) > tolerance * abs(sim_cost):
+            return False
+    return True
+
+
 class SimulatorBooks:
     """The simulated evaluations of one co-design run, in two store runs beside it.
 
@@ -365,6 +431,22 @@ class SimulatorBooks:
             self.store.add_batch(run, 0, chosen, diagnostics={"iteration": 0, "kind": "simulated"})
         self.store.requeue_running(run)
         return self.store.evaluations(run, state=["pending"])
+
+    def trusted_todo(self, designs: Any) -> list[Any]:
+        """The designs added once the simulator is trusted still to evaluate (``designs()``
+        gives them the first time; they are the phase run's batch 1)."""
+        run = self.store.find_run(self.phase_name).id
+        if len(self.store.batches(run)) < 2:
+            chosen = designs()
+            diagnostics = {"iteration": 1, "kind": "simulated-trusted"}
+            self.store.add_batch(run, 1, chosen, diagnostics=diagnostics)
+        self.store.requeue_running(run)
+        return self.store.evaluations(run, state=["pending"])
+
+    def trusted(self) -> bool:
+        """Whether designs were added once the simulator was trusted."""
+        run = self.store.find_run(self.phase_name)
+        return run is not None and len(self.store.batches(run.id)) >= 2
 
     def _finish(self, evaluation_id: int, out: Mapping[str, Any]) -> None:
         summary = {k: v for k, v in out.items() if k not in ("windows", "design")}
