@@ -429,8 +429,15 @@ class SimulatorBooks:
         if not self.store.batches(run):
             chosen = designs()
             self.store.add_batch(run, 0, chosen, diagnostics={"iteration": 0, "kind": "simulated"})
+        return self._pending(run, 0)
+
+    def _pending(self, run: int, iteration: int) -> list[Any]:
+        """The phase run's designs of batch ``iteration`` still to evaluate (a kill's running
+        ones again pending)."""
         self.store.requeue_running(run)
-        return self.store.evaluations(run, state=["pending"])
+        return [
+            e for e in self.store.evaluations(run, state=["pending"]) if e.iteration == iteration
+        ]
 
     def trusted_todo(self, designs: Any) -> list[Any]:
         """The designs added once the simulator is trusted still to evaluate (``designs()``
@@ -440,8 +447,7 @@ class SimulatorBooks:
             chosen = designs()
             diagnostics = {"iteration": 1, "kind": "simulated-trusted"}
             self.store.add_batch(run, 1, chosen, diagnostics=diagnostics)
-        self.store.requeue_running(run)
-        return self.store.evaluations(run, state=["pending"])
+        return self._pending(run, 1)
 
     def trusted(self) -> bool:
         """Whether designs were added once the simulator was trusted."""

@@ -1,0 +1,168 @@
+"""SimulatorSettings.trusted_designs: more simulated designs once the first prototypes agree
+with their simulated flights."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from codesign_bo import ConvergenceRule, NestedCoDesign
+from codesign_bo.errors import InvalidInputError
+from codesign_bo.nested.simulation import (
+    TRUST_TOLERANCE,
+    SimulatorSettings,
+    simulated_designs,
+    trusts_simulator,
+)
+from codesign_bo.nested.strategies import get_strategy
+from codesign_bo.nested.windows import WindowSchedule
+from codesign_bo.plants.toy import FirstOrderToyPlant
+from codesign_bo.store import Store
+
+
+def _codesign(simulator, store, *, name="toy", **options):
+    return NestedCoDesign(
+        FirstOrderToyPlant(),
+        simulator=simulator,
+        strategy=get_strategy("sim-informed", simulator=SimulatorSettings(**options)),
+        batch_size=2,
+        schedule=WindowSchedule(settle_s=5.0, perform_s=5.0, experiment_s=100.0),
+        executor="serial",
+        convergence=ConvergenceRule(epsilon=1e-3, relative=True, max_iterations=3),
+        seed=1,
+        store=store,
+        run_name=name,
+    )
+
+
+def _rows(store, name="toy"):
+    return [
+        (e.design, e.cost, e.state.value, e.control_best)
+        for e in store.evaluations(f"{name}/simulator")
+    ]
+
+
+def test_an_exact_simulator_is_trusted_after_the_first_prototypes():
+    """The simulator is the rig: the first prototypes agree, the designs are brought to
+    trusted_designs before the second batch, and they are the designs (and tuned settings)
+    that designs=trusted_designs would have simulated first."""
+    store = Store.memory()
+    result = _codesign(FirstOrderToyPlant(), store, designs=4, trusted_designs=10).run()
+    assert result.simulations["designs"] == 10 and result.simulations["trusted"] is True
+    batches = store.batches(store.find_run("toy/simulator").id)
+    assert len(batches) == 2
+    dense = Store.memory()
+    _codesign(FirstOrderToyPlant(), dense, designs=10).run()
+    assert _rows(store) == _rows(dense)
+    assert [e.design for e in store.evaluations("toy/simulator")] == simulated_designs(
+        FirstOrderToyPlant().plant_space, 10, 1
+    )
+    # the first iteration is the default's: the same first prototypes
+    plain = Store.memory()
+    _codesign(FirstOrderToyPlant(), plain, designs=4).run()
+    first = [e for e in store.evaluations("toy") if e.iteration == 0]
+    assert [(e.design, e.cost) for e in first] == [
+        (e.design, e.cost) for e in plain.evaluations("toy") if e.iteration == 0
+    ]
+
+
+def test_a_simulator_far_from_the_rig_is_not_trusted():
+    """A model with another time constant: the first prototypes' costs are far from their
+    simulated flights, no design is added and the run is the one without the setting."""
+    store = Store.memory()
+    result = _codesign(FirstOrderToyPlant(tau=40.0), store, designs=4, trusted_designs=10).run()
+    assert result.simulations["trusted"] is False and result.simulations["designs"] == 4
+    plain = Store.memory()
+    off = _codesign(FirstOrderToyPlant(tau=40.0), plain, designs=4).run()
+    assert "trusted" not in off.simulations
+    assert [(e.design, e.cost) for e in store.evaluations("toy")] == [
+        (e.design, e.cost) for e in plain.evaluations("toy")
+    ]
+
+
+def _killed_after(n: int) -> FirstOrderToyPlant:
+    """The exact simulator (the same plant, so the run resumes), killed (KeyboardInterrupt)
+    at its ``n``-th start."""
+    plant = FirstOrderToyPlant()
+    starts = []
+    start = plant.start
+
+    def killing_start(design):
+        starts.append(design)
+        if len(starts) == n:
+            raise KeyboardInterrupt
+        return start(design)
+
+    plant.start = killing_start
+    return plant
+
+
+def test_a_kill_while_the_trusted_designs_are_simulated_loses_nothing(tmp_path):
+    """Killed in the middle of the added designs: the resumed run finishes them and ends as
+    the run that was never killed."""
+    path = tmp_path / "run.sqlite"
+    # 4 designs first, 2 simulated flights (the first prototypes), then the added ones
+    killed = _killed_after(4 + 2 + 3)
+    with pytest.raises(KeyboardInterrupt):
+        _codesign(killed, path, designs=4, trusted_designs=10).run()
+    with Store(path) as store:  # the decision and the added designs are stored, not flown
+        states = [r[2] for r in _rows(store)]
+        assert len(store.batches(store.find_run("toy/simulator").id)) == 2
+        assert states.count("complete") == 4 and len(states) == 10
+    resumed = _codesign(FirstOrderToyPlant(), path, designs=4, trusted_designs=10).run(resume=True)
+    whole = Store.memory()
+    once = _codesign(FirstOrderToyPlant(), whole, designs=4, trusted_designs=10).run()
+    with Store(path) as store:
+        assert _rows(store) == _rows(whole)
+        assert [(e.design, e.cost) for e in store.evaluations("toy")] == [
+            (e.design, e.cost) for e in whole.evaluations("toy")
+        ]
+    assert resumed.simulations["designs"] == once.simulations["designs"] == 10
+    assert resumed.best_design == once.best_design
+
+
+def test_trusted_designs_is_checked_by_name():
+    with pytest.raises(InvalidInputError, match=r"simulator\.trusted_designs: must be None or"):
+        SimulatorSettings(designs=12, trusted_designs=12)
+    for bad in (True, 30.0, "48"):
+        with pytest.raises(InvalidInputError, match=r"simulator\.trusted_designs"):
+            SimulatorSettings(trusted_designs=bad)
+    with pytest.raises(InvalidInputError, match=r"needs phase='space-filling'"):
+        SimulatorSettings(phase="optimize", trusted_designs=48)
+    with pytest.raises(InvalidInputError, match=r"simulator\.trusted_designs"):
+        get_strategy("sim-transfer", simulator=SimulatorSettings(trusted_designs=48))
+    for bad in (0, -0.1, float("nan"), True):
+        with pytest.raises(InvalidInputError, match=r"simulator\.trust_tolerance"):
+            SimulatorSettings(trust_tolerance=bad)
+    assert SimulatorSettings().trusted_designs is None
+    assert SimulatorSettings().trust_tolerance == TRUST_TOLERANCE
+
+
+def _proto(state, cost, sim_cost):
+    result = {} if sim_cost is False else {"simulated": {"best_cost": sim_cost}}
+    return SimpleNamespace(state=SimpleNamespace(value=state), cost=cost, result=result)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.tuples(st.floats(1.0, 100.0), st.floats(-0.5, 0.5)), min_size=1, max_size=6),
+    st.floats(0.01, 0.3),
+)
+def test_trust_is_every_first_prototype_within_the_tolerance(pairs, tol):
+    """Trusted exactly when every prototype's relative gap is within the tolerance; one
+    that failed, or whose simulated flight has no cost, withdraws it."""
+    protos = [_proto("complete", sim * (1 + gap), sim) for sim, gap in pairs]
+    within = all(
+        abs(p.cost - p.result["simulated"]["best_cost"]) <= tol * p.result["simulated"]["best_cost"]
+        for p in protos
+    )
+    assert trusts_simulator(protos, tol) is within
+    assert trusts_simulator(protos + [_proto("failed", None, 1.0)], tol) is False
+    assert trusts_simulator(protos + [_proto("complete", 1.0, None)], tol) is False
+    assert trusts_simulator(protos + [_proto("complete", 1.0, False)], tol) is False
+    # a gap scaled under the tolerance is always trusted
+    scaled = [_proto("complete", sim * (1 + 0.99 * tol * (gap / 0.5)), sim) for sim, gap in pairs]
+    assert trusts_simulator(scaled, tol) is True
