@@ -66,6 +66,16 @@ ARMS: dict[str, tuple[str, dict[str, Any] | None]] = {
         "sim-informed",
         {"model": "ar1", "convergence_n": 1, "warm_epsilon": 0.01, "trusted_designs": 48},
     ),
+    "ar1-eps01-d48-untrust": (
+        "sim-informed",
+        {
+            "model": "ar1",
+            "convergence_n": 1,
+            "warm_epsilon": 0.01,
+            "designs": 48,
+            "untrusted_designs": 12,
+        },
+    ),
     "ar1-n2": ("sim-informed", {"model": "ar1", "convergence_n": None}),
     "ar1-eps01-n2": (
         "sim-informed",

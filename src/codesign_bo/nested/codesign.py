@@ -456,11 +456,10 @@ class NestedCoDesign:
             while True:
                 todo = journal.pending()
                 if not todo:
-                    if self.simulator is not None:
-                        self._trust(store, run_id, executor)
                     if self.simulator is not None:  # the simulated points so far (the
                         # posterior best of Eq. 24 and the next batch are on them)
-                        journal.settings.update(self._sim.optimizer_settings(self.strategy))
+                        keep = self._trust(store, run_id, executor)
+                        journal.settings.update(self._sim.optimizer_settings(self.strategy, keep))
                         journal.reload()
                     if journal.status().stop:
                         break
@@ -587,8 +586,11 @@ class NestedCoDesign:
                 "windows_per_flight": flown,
                 "model": self.strategy.simulator.model,
             }
-            if self.strategy.simulator.trusted_designs is not None:
+            sim = self.strategy.simulator
+            if sim.trusted_designs is not None:
                 simulations["trusted"] = self._sim.trusted()
+            elif sim.untrusted_designs is not None:
+                simulations["trusted"] = self._trust(store, run_id, None) is None
         return CoDesignResult(
             run_name=self.run_name,
             batch_size=self.batch_size,
@@ -636,24 +638,34 @@ class NestedCoDesign:
         todo = books.phase_todo(lambda: simulated_designs(self.plant_space, sim.designs, self.seed))
         self._simulate_designs(executor, todo)
 
-    def _trust(self, store: Store, run_id: int, executor: Executor) -> None:
-        """``SimulatorSettings.trusted_designs``: once the first iteration's prototypes have
-        all flown, and before the next batch is chosen, the designs added when they agree with
-        their simulated flights (decided once, from the stored prototypes: a resumed run
-        decides the same and finishes the designs a kill left)."""
+    def _trust(self, store: Store, run_id: int, executor: Executor) -> int | None:
+        """Whether the first iteration's prototypes say the simulator can be trusted, once
+        they have all flown and before the next batch is chosen; returns how many of the
+        designs simulated first the simulator surface keeps (None: all).
+
+        ``SimulatorSettings.trusted_designs``: the designs added when they agree with their
+        simulated flights (decided once, from the stored prototypes: a resumed run decides the
+        same and finishes the designs a kill left).  ``untrusted_designs``: when they do not,
+        the designs kept from then on (decided from the same prototypes at every batch)."""
         from .simulation import simulated_designs, trusts_simulator
 
         sim = self.strategy.simulator
-        if sim.trusted_designs is None:
-            return
+        if sim.trusted_designs is None and sim.untrusted_designs is None:
+            return None
         books = self._sim
+        evals = store.evaluations(run_id)
+        first = min((e.iteration for e in evals), default=None)
+        if first is None:
+            return None  # nothing flown yet
+        if sim.untrusted_designs is not None:
+            prototypes = [e for e in evals if e.iteration == first]
+            trusted = trusts_simulator(prototypes, sim.trust_tolerance)
+            return None if trusted else sim.untrusted_designs
         if not books.trusted():
-            evals = store.evaluations(run_id)
-            first = min((e.iteration for e in evals), default=None)
-            if first is None or any(e.iteration != first for e in evals):
-                return  # nothing flown yet, or decided (not trusted) before the next batch
+            if any(e.iteration != first for e in evals):
+                return None  # decided (not trusted) before the next batch
             if not trusts_simulator(evals, sim.trust_tolerance):
-                return
+                return None
         todo = books.trusted_todo(
             lambda: simulated_designs(self.plant_space, sim.trusted_designs, self.seed)[
                 sim.designs :
@@ -661,6 +673,7 @@ class NestedCoDesign:
         )
         # design k of the trusted_designs is tuned as with designs=trusted_designs
         self._simulate_designs(executor, todo, first=sim.designs)
+        return None
 
     def _simulate_designs(self, executor: Executor, todo: list[Any], first: int = 0) -> None:
         """Tune each of the simulated designs ``todo`` in the simulator (into the books);

@@ -153,6 +153,13 @@ class SimulatorSettings:
     prototypes say the model is right.  The first iteration's gap tells the mismatch levels of
     ``bat-lab`` apart (``docs/sim-informed.md``, "Trusting the simulator once the first
     prototypes agree").
+    ``untrusted_designs``: the reverse: when the first prototypes do not agree so (one did not
+    fly, or one's gap is above ``trust_tolerance``), the simulator surface keeps only the first
+    ``untrusted_designs`` of the ``designs`` from then on (the simulated flights of the
+    prototypes stay); ``None``, the default: all of them.  With ``designs=48`` the first
+    prototypes are chosen on the dense surface, which pays where the model is right, and a
+    rig that disagrees falls back to the sparse one.  At most one of ``trusted_designs`` and
+    ``untrusted_designs``.
     ``warm_epsilon``: the relative tolerance of Eq. 24 in a warm-started rig flight's inner
     loop (the default :data:`WARM_EPSILON`, 1 %; ``None``: the settings' own, 0.1 % in the
     study); a flight the simulator could not warm-start keeps the settings' own.  The simulated
@@ -170,6 +177,7 @@ class SimulatorSettings:
     phase: str = "space-filling"
     warm_epsilon: float | None = WARM_EPSILON
     trusted_designs: int | None = None
+    untrusted_designs: int | None = None
     trust_tolerance: float = TRUST_TOLERANCE
 
     def __post_init__(self) -> None:
@@ -215,6 +223,24 @@ class SimulatorSettings:
                 raise InvalidInputError(
                     "simulator.trusted_designs",
                     "adds space-filling designs: it needs phase='space-filling' and no transfer",
+                )
+        u = self.untrusted_designs
+        if u is not None:
+            if isinstance(u, bool) or not isinstance(u, int) or not 1 <= u < self.designs:
+                raise InvalidInputError(
+                    "simulator.untrusted_designs",
+                    f"must be None or an integer from 1 to below designs ({self.designs}), "
+                    f"got {u!r}",
+                )
+            if self.optimizes_first:
+                raise InvalidInputError(
+                    "simulator.untrusted_designs",
+                    "drops space-filling designs: it needs phase='space-filling' and no transfer",
+                )
+            if t is not None:
+                raise InvalidInputError(
+                    "simulator.untrusted_designs",
+                    "give trusted_designs or untrusted_designs, not both",
                 )
         tol = self.trust_tolerance
         if (
@@ -503,13 +529,18 @@ class SimulatorBooks:
                 out.extend(self.store.evaluations(run.id))
         return out
 
-    def rows(self) -> list[dict[str, Any]]:
+    def rows(self, keep: int | None = None) -> list[dict[str, Any]]:
         """Every finished simulated evaluation as ``{"design", "cost"}`` (the outer loop's
         simulator source): a design the simulator could not fly (unstable, slack tether)
         at the worst simulated cost, so the simulator surface falls away where the model
         says a prototype will not fly (the rig's correction ``delta`` learns where that
-        differs)."""
+        differs).  ``keep``: only the first ``keep`` designs simulated first (the simulated
+        flights all)."""
         evals = self._evaluations()
+        if keep is not None:
+            phase = self.store.find_run(self.phase_name)
+            ids = [e.id for e in self.store.evaluations(phase.id)] if phase is not None else []
+            evals = [e for e in evals if e.id not in set(ids[keep:])]
         done = [e for e in evals if e.state.value == "complete"]
         if not done:
             return []
@@ -523,10 +554,11 @@ class SimulatorBooks:
             if e.state.value in ("complete", "failed")
         ]
 
-    def optimizer_settings(self, strategy: Any) -> dict[str, Any]:
-        """The outer optimizer's ``simulated``, ``source_model`` and ``best_on`` settings."""
+    def optimizer_settings(self, strategy: Any, keep: int | None = None) -> dict[str, Any]:
+        """The outer optimizer's ``simulated`` (``keep``: see :meth:`rows`), ``source_model``
+        and ``best_on`` settings."""
         sim = strategy.simulator
-        out = {"simulated": self.rows(), "source_model": sim.model}
+        out = {"simulated": self.rows(keep), "source_model": sim.model}
         if sim.best_on != "rig":
             out["best_on"] = sim.best_on
         return out
