@@ -19,13 +19,13 @@ from codesign_bo.nested.simulation import (
 )
 from codesign_bo.nested.strategies import get_strategy
 from codesign_bo.nested.windows import WindowSchedule
-from codesign_bo.plants.toy import FirstOrderToyPlant
+from codesign_bo.plants.toy import FirstOrderToyPlant, NoisyToyPlant
 from codesign_bo.store import Store
 
 
-def _codesign(simulator, store, *, name="toy", **options):
+def _codesign(simulator, store, *, name="toy", plant=None, **options):
     return NestedCoDesign(
-        FirstOrderToyPlant(),
+        plant if plant is not None else FirstOrderToyPlant(),
         simulator=simulator,
         strategy=get_strategy("sim-informed", simulator=SimulatorSettings(**options)),
         batch_size=2,
@@ -124,6 +124,46 @@ def test_a_kill_while_the_trusted_designs_are_simulated_loses_nothing(tmp_path):
     assert resumed.best_design == once.best_design
 
 
+def _n_sim(store, name="toy"):
+    """How many simulated points each batch of the run was chosen on."""
+    return [b.diagnostics["sources"]["n_sim"] for b in store.batches(store.find_run(name).id)]
+
+
+def _rig():
+    """A noisy rig whose costs stay away from zero (a relative gap is then meaningful)."""
+    return NoisyToyPlant(noise_sd=0.01, offset=1.0)
+
+
+def test_untrusted_designs_keeps_the_dense_surface_where_the_first_prototypes_agree():
+    """designs=10, untrusted_designs=4, the rig's noise-free model: the run of designs=10."""
+    store, dense = Store.memory(), Store.memory()
+    model = NoisyToyPlant(noise_sd=0.0, offset=1.0)
+    result = _codesign(model, store, plant=_rig(), designs=10, untrusted_designs=4).run()
+    _codesign(model, dense, plant=_rig(), designs=10).run()
+    assert result.simulations["trusted"] is True
+    assert [(e.design, e.cost) for e in store.evaluations("toy")] == [
+        (e.design, e.cost) for e in dense.evaluations("toy")
+    ]
+    assert _n_sim(store) == _n_sim(dense)
+
+
+def test_untrusted_designs_falls_back_to_the_sparse_surface_where_they_disagree():
+    """A model with twice the rig's cost offset: the first batch is chosen on all 10
+    designs (as designs=10 chooses it), every later one on the first 4 and the prototypes'
+    simulated flights."""
+    store, dense = Store.memory(), Store.memory()
+    far = NoisyToyPlant(noise_sd=0.0, offset=2.0)
+    result = _codesign(far, store, plant=_rig(), designs=10, untrusted_designs=4).run()
+    _codesign(far, dense, plant=_rig(), designs=10).run()
+    assert result.simulations["trusted"] is False
+    first = [(e.design, e.cost) for e in store.evaluations("toy") if e.iteration == 0]
+    assert first == [(e.design, e.cost) for e in dense.evaluations("toy") if e.iteration == 0]
+    n_sim = _n_sim(store)
+    assert len(n_sim) >= 2 and n_sim[0] == 10
+    # batch k > 0 is chosen after the flights of the 2 + 2 (k - 1) prototypes before it
+    assert n_sim[1:] == [4 + 2 + 2 * (k - 1) for k in range(1, len(n_sim))]
+
+
 def test_trusted_designs_is_checked_by_name():
     with pytest.raises(InvalidInputError, match=r"simulator\.trusted_designs: must be None or"):
         SimulatorSettings(designs=12, trusted_designs=12)
@@ -134,6 +174,13 @@ def test_trusted_designs_is_checked_by_name():
         SimulatorSettings(phase="optimize", trusted_designs=48)
     with pytest.raises(InvalidInputError, match=r"simulator\.trusted_designs"):
         get_strategy("sim-transfer", simulator=SimulatorSettings(trusted_designs=48))
+    for bad in (12, 0, True, 4.0):
+        with pytest.raises(InvalidInputError, match=r"simulator\.untrusted_designs"):
+            SimulatorSettings(designs=12, untrusted_designs=bad)
+    with pytest.raises(InvalidInputError, match=r"not both"):
+        SimulatorSettings(designs=12, trusted_designs=48, untrusted_designs=4)
+    with pytest.raises(InvalidInputError, match=r"simulator\.untrusted_designs: drops"):
+        SimulatorSettings(phase="optimize", untrusted_designs=4)
     for bad in (0, -0.1, float("nan"), True):
         with pytest.raises(InvalidInputError, match=r"simulator\.trust_tolerance"):
             SimulatorSettings(trust_tolerance=bad)

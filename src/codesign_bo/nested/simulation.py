@@ -150,7 +150,9 @@ class SimulatorSettings:
     (the same body as built), simulate more space-filling designs, up to ``trusted_designs``
     in all, before the next batch is chosen (``None``, the default: never).  The simulator is
     then trusted as far as the rig has checked it: a denser simulator surface, where the first
-    prototypes say the model is right.  The first iteration's gap tells the mismatch levels of
+    prototypes say the model is right.  The gap is relative to the simulated cost: a plant
+    whose cost nears zero at good designs is rarely trusted (it then flies as without the
+    setting).  The first iteration's gap tells the mismatch levels of
     ``bat-lab`` apart (``docs/sim-informed.md``, "Trusting the simulator once the first
     prototypes agree").
     ``untrusted_designs``: the reverse: when the first prototypes do not agree so (one did not
