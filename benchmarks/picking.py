@@ -7,6 +7,7 @@ truth, and which of the built prototypes a recommendation picks.
         --against docs/benchmark-lab:sim-transfer:default \
         --against benchmarks/results/sim_informed_none_crash_rows.json:sim-transfer:none \
         --against benchmarks/results/sim_informed_large_crash_rows.json:sim-transfer:large
+    python benchmarks/picking.py --table --rules gp-scaled-se,ms-scaled-se ...   # these only
 
 Each (arm, level, seed) is the run of ``benchmarks/sim_informed.py`` (the same task: the same
 prototypes, the same recommendation), flown with a store so that every prototype is kept: its
@@ -24,7 +25,9 @@ design and, for the simulator's setting of its simulated flight, at the nominal 
   the run's own (the lowest posterior mean of the prototypes' GP with the flights' standard
   errors as their noise), the lowest reported cost, the prototypes' GP with a learned noise
   level, the same GP fitted at the as-built designs and asked at the nominal ones, the multi-source posterior (AR1) with learned and with the given rig noise, the
-  run's design with the simulator's setting, the prototype whose true cost as built is the
+  run's design with the simulator's setting, the prototypes' GP and the multi-source
+  posterior with the flights' variances times a fitted factor (and the GP with a fitted noise
+  added to them; each fit the most likely over a grid), the prototype whose true cost as built is the
   lowest (what flights without error, or endlessly repeated, would pick: the build error
   remains), and the best prototype built (an oracle: what no rule can beat without building
   more); each paired by seed with the run's own and with

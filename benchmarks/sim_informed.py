@@ -482,6 +482,14 @@ def table(results: dict[str, Any]) -> str:
             ("ar1-eps01", ("local-penalization", "sim-transfer", "ar1")),
             ("ar1-eps01-d48", ("local-penalization", "sim-transfer", "ar1-eps01")),
             ("ar1-eps01-opt", ("local-penalization", "sim-transfer", "ar1-eps01", "ar1-eps01-d48")),
+            (
+                "ar1-eps01-trust",
+                ("local-penalization", "sim-transfer", "ar1-eps01", "ar1-eps01-d48"),
+            ),
+            (
+                "ar1-eps01-d48-untrust",
+                ("local-penalization", "sim-transfer", "ar1-eps01", "ar1-eps01-d48"),
+            ),
         )
         for o in others
     ]
