@@ -542,7 +542,8 @@ class SimulatorBooks:
         if keep is not None:
             phase = self.store.find_run(self.phase_name)
             ids = [e.id for e in self.store.evaluations(phase.id)] if phase is not None else []
-            evals = [e for e in evals if e.id not in set(ids[keep:])]
+            dropped = set(ids[keep:])
+            evals = [e for e in evals if e.id not in dropped]
         done = [e for e in evals if e.state.value == "complete"]
         if not done:
             return []
