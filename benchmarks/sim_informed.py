@@ -570,6 +570,25 @@ def also_runs(
     ]
 
 
+def pool_runs(runs: list[dict[str, Any]], path: str, level: str) -> list[dict[str, Any]]:
+    """``--pool PATH``: the runs of another results file at ``level``, of the arms of ``runs``
+    and at seeds ``runs`` does not have (e.g. seeds 0 to 29 beside a file of seeds 30 to 59),
+    so the table and its sign tests are over both sets of seeds."""
+    source = Path(path)
+    if not source.is_file():
+        raise SystemExit(f"error: --pool: {path} is not a results file")
+    arms = {r["arm"] for r in runs}
+    seeds = {(r["arm"], r["seed"]) for r in runs}
+    return [
+        {**r, "from": str(source)}
+        for r in json.loads(source.read_text()).get("runs", [])
+        if r["arm"] in arms
+        and r.get("level", "default") == level
+        and (r["arm"], r["seed"]) not in seeds
+        and "error" not in r
+    ]
+
+
 def lab_recommendation(results: dict[str, Any], level: str = "default") -> dict[str, Any]:
     """``codesign-bo recommend``'s computation on these runs (each arm one cell): expected priced
     cost at the stop, P(the recommendation within 1 % of J*_rig), regret median and 90th
@@ -709,6 +728,14 @@ def main() -> None:
         "directory, at this file's seeds and --mismatch (e.g. lab-only runs, which do not use "
         "the simulator, beside a rerun of the simulator's arms); repeatable",
     )
+    ap.add_argument(
+        "--pool",
+        action="append",
+        default=[],
+        metavar="PATH",
+        help="--table: add the runs of another results file at the seeds this file lacks, for "
+        "this file's arms at --mismatch (e.g. seeds 0-29 beside seeds 30-59); repeatable",
+    )
     a = ap.parse_args()
     if not 1 <= a.workers <= 2:
         raise SystemExit("error: --workers: at most 2 on this machine")
@@ -729,6 +756,8 @@ def main() -> None:
             ] + from_bench
         for spec in a.also:
             stored["runs"] += also_runs(stored["runs"], spec, a.mismatch, a.batch_size)
+        for extra in a.pool:
+            stored["runs"] += pool_runs(stored["runs"], extra, a.mismatch)
         if stored["runs"]:
             from codesign_bo.benchmark.recommend import render_text
 
