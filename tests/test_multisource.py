@@ -367,7 +367,7 @@ def test_simulator_settings_name_the_recommendations_posterior():
         SimulatorSettings(best_on="simulator")
     strategy = get_strategy("sim-informed", simulator=SimulatorSettings(best_on="multi-source"))
     books = SimulatorBooks.__new__(SimulatorBooks)
-    books.rows = list  # no simulated rows yet
+    books.rows = lambda keep=None: []  # no simulated rows yet
     assert books.optimizer_settings(strategy) == {
         "simulated": [],
         "source_model": "ar1",

@@ -66,9 +66,11 @@ from .simulator import (
     check_campaign_simulator,
     flight_rows,
     has_simulated,
+    simulated_design_count,
     simulated_export,
     simulated_flight,
     simulated_summary,
+    simulator_trust,
 )
 from .spec import CampaignSpec, check_batch_size, read_space_file
 from .status import CampaignStatus
@@ -321,10 +323,15 @@ class Campaign:
         without a simulator is exactly as it always was)."""
         if not has_simulated(self):
             return {}
-        rows = books_of(self).rows()
+        sim = self.spec.simulator
+        keep = None
+        if sim is not None and sim.untrusted_designs is not None:
+            trust = simulator_trust(self)  # a missing simulated flight: not trusted
+            if trust is not None and trust["trusted"] is not True:
+                keep = sim.untrusted_designs
+        rows = books_of(self).rows(keep)
         if not rows:
             return {}
-        sim = self.spec.simulator
         n = RIG_CONVERGENCE_N if sim is None else sim.convergence_n
         return {
             "simulated": rows,
@@ -403,18 +410,9 @@ class Campaign:
         built = self.built_design(e.id)
         found = simulated_flight(self, e.id, built)
         if found is None:
-            from ..nested.codesign import evaluate_design
-            from .simulator import _simulator_tuner, open_books
+            from .simulator import _fly_simulated
 
-            plant = self.simulator
-            if plant is None:
-                return None
-            out = evaluate_design(plant, built, _simulator_tuner(self, e.iteration, e.index))
-            books = open_books(self, plant)
-            with self.store.transaction():
-                if simulated_flight(self, e.id, built) is None:
-                    books.record_flight(e.id, {"design": built, **out})
-            found = simulated_flight(self, e.id, built)
+            found = _fly_simulated(self, e, built)
         rows = flight_rows(self, found) if found is not None else []
         return rows or None
 
@@ -444,6 +442,7 @@ class Campaign:
         """
         if more is not None:
             check_batch_size(more, "more")
+        self.trust()  # outside the write lock: it may simulate for a while
         with self.journal.atomic() as j:
             pending = j.pending()
             slots = self.replacement_slots()
@@ -461,6 +460,26 @@ class Campaign:
             elif not pending and not j.status().stop:
                 j.ask()
             return [Asked(e.id, e.iteration, e.index, dict(e.design)) for e in j.pending()]
+
+    def trust(self, progress: Callable[[int, int], None] | None = None) -> dict[str, Any] | None:
+        """The ``[simulator]`` table's ``trusted_designs`` or ``untrusted_designs`` decision,
+        taken from the first prototypes once they are all finished (``suggest`` calls it
+        first): each one's rig cost against its simulated flight (flown now where missing;
+        :func:`~codesign_bo.campaign.simulator.simulator_trust`).  With ``trusted_designs``,
+        when they agree and no later batch was asked, the simulated designs are first brought
+        up to ``trusted_designs`` (the Sobol sequence's next points, each committed as it
+        finishes; ``progress(done, total)``); ``simulated_now`` says how many.  None without
+        either key or before the first batch is finished."""
+        trust = simulator_trust(self, fly=True)
+        if trust is None:
+            return None
+        trust["simulated_now"] = 0
+        sim = self.spec.simulator
+        if sim.trusted_designs is not None and trust["trusted"] and not trust["later_batches"]:
+            if simulated_design_count(self) < sim.trusted_designs:
+                r = self.simulate(sim.trusted_designs, progress=progress)
+                trust["simulated_now"] = r["designs"]
+        return trust
 
     def replacement_slots(self) -> list[int]:
         """The batch (iteration) of each abandoned design not replaced yet, oldest first: a
@@ -859,6 +878,9 @@ class Campaign:
         simulated = simulated_summary(self)
         if simulated is not None:  # never prototypes, never priced
             data["simulated"] = simulated
+        trust = simulator_trust(self)
+        if trust is not None:  # the [simulator] table's trusted_designs or untrusted_designs
+            data["simulator_trust"] = trust
         return CampaignStatus(data, rows=[e.summary() for e in evals])
 
     def _estimate_keys(self, e: EvaluationRecord, flights: Mapping[int, int]) -> dict[str, Any]:

@@ -14,6 +14,10 @@ A lab's calibrated simulator is a cheap second source of ``J`` (strategy ``sim-i
     convergence_n = 1           # Eq. 24's n on the rig with simulated data (default 1; 2: the paper's)
     warm_epsilon = 0.01         # a warm-started flight's relative inner tolerance (default 0.01;
                                 # false: the space's own inner tolerance)
+    trusted_designs = 48        # optional: once the first prototypes agree with their
+                                # simulated flights, simulate up to 48 designs before the next batch
+    # untrusted_designs = 6     # or the reverse: once they disagree, keep only the first 6
+    trust_tolerance = 0.08      # "agree": each within 8 % of its simulated flight (default)
     [simulator.settings]        # the plant's own settings (keyword arguments)
     theta_sp_start = 10.0
 
@@ -29,7 +33,14 @@ status, export and report, never priced (Eq. 46 to 50) and never counted as prot
 :mod:`codesign_bo.bo.multisource`, on whose rig posterior the batch is penalized), and
 ``tune`` starts each flight at the simulator's best setting for that design, the simulated
 ``J(theta)`` as the inner GP's prior (:meth:`~codesign_bo.nested.inner.OnlineTuner.warm_started`).
-Once simulated data exist, Eq. 24 (``status``'s stop) asks ``convergence_n`` batches of
+With ``trusted_designs`` or ``untrusted_designs`` (at most one), the first prototypes decide
+how much the simulator surface holds (:func:`simulator_trust`, as
+``SimulatorSettings.trusted_designs`` decides in a co-design run): once they have all been
+flown and before the next batch, ``suggest`` compares each one's rig cost with its simulated
+flight (flown now if missing); if all are within ``trust_tolerance``, it first simulates up to
+``trusted_designs`` designs (each committed as it finishes; ``status`` shows the verdict), and
+with ``untrusted_designs`` a disagreement keeps only that many of the first simulated designs
+for every later batch.  Once simulated data exist, Eq. 24 (``status``'s stop) asks ``convergence_n`` batches of
 prototypes without a move of the best by the tolerance (default 1, as the strategy
 ``sim-informed``: its first batch already starts at the simulator's optimum; see
 ``docs/sim-informed.md`` for what was measured).  Without a simulator and without simulated
@@ -61,6 +72,7 @@ from typing import TYPE_CHECKING, Any
 from ..errors import InvalidInputError
 from ..nested.simulation import (
     RIG_CONVERGENCE_N,
+    TRUST_TOLERANCE,
     WARM_EPSILON,
     SimulatorBooks,
     check_simulator,
@@ -98,6 +110,9 @@ SIMULATOR_KEYS = (
     "warm_start",
     "convergence_n",
     "warm_epsilon",
+    "trusted_designs",
+    "untrusted_designs",
+    "trust_tolerance",
 )
 
 #: At most this many simulated designs (the multi-source GP is fitted on all of them).
@@ -115,6 +130,9 @@ class SimulatorSpec:
     warm_start: bool = True
     convergence_n: int = RIG_CONVERGENCE_N
     warm_epsilon: float | None = WARM_EPSILON
+    trusted_designs: int | None = None
+    untrusted_designs: int | None = None
+    trust_tolerance: float = TRUST_TOLERANCE
 
     @classmethod
     def from_value(cls, value: Any, name: str, default: Any) -> SimulatorSpec | None:
@@ -163,7 +181,8 @@ class SimulatorSpec:
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise InvalidInputError(f"{name}.convergence_n", f"must be an integer >= 1, got {n!r}")
         eps = check_warm_epsilon(value.get("warm_epsilon", WARM_EPSILON), f"{name}.warm_epsilon")
-        spec = cls(plant, tuple(sorted(settings.items())), designs, model, warm, n, eps)
+        trust = _trust_keys(value, designs, name)
+        spec = cls(plant, tuple(sorted(settings.items())), designs, model, warm, n, eps, *trust)
         spec._check_settings(name)
         return spec
 
@@ -191,6 +210,12 @@ class SimulatorSpec:
         # always written: a table stored before the key flew the space's tolerance
         # (settings.upgrade_mapping reads its absence as false)
         out["warm_epsilon"] = False if self.warm_epsilon is None else self.warm_epsilon
+        if self.trusted_designs is not None:  # only when set: a table without them as before
+            out["trusted_designs"] = self.trusted_designs
+        if self.untrusted_designs is not None:
+            out["untrusted_designs"] = self.untrusted_designs
+        if self.trust_tolerance != TRUST_TOLERANCE:
+            out["trust_tolerance"] = self.trust_tolerance
         return out
 
     def build(self) -> Any:
@@ -203,6 +228,32 @@ class SimulatorSpec:
             raise InvalidInputError(f"simulator.settings.{exc.field}", exc.problem) from None
         except (TypeError, ValueError) as exc:
             raise InvalidInputError("simulator.settings", str(exc)) from None
+
+
+def _trust_keys(
+    value: Mapping[str, Any], designs: int, name: str
+) -> tuple[int | None, int | None, float]:
+    """The table's ``trusted_designs``, ``untrusted_designs`` and ``trust_tolerance``, checked
+    as :class:`~codesign_bo.nested.simulation.SimulatorSettings` checks them (a mistake names
+    ``<name>.<key>``)."""
+    from ..nested.simulation import SimulatorSettings
+
+    trust = (
+        value.get("trusted_designs"),
+        value.get("untrusted_designs"),
+        value.get("trust_tolerance", TRUST_TOLERANCE),
+    )
+    try:
+        checked = SimulatorSettings(
+            designs=designs,
+            trusted_designs=trust[0],
+            untrusted_designs=trust[1],
+            trust_tolerance=trust[2],
+        )
+    except InvalidInputError as exc:
+        key = exc.field.rpartition(".")[2]
+        raise InvalidInputError(f"{name}.{key}", exc.problem) from None
+    return checked.trusted_designs, checked.untrusted_designs, checked.trust_tolerance
 
 
 def describe(plant: Any) -> dict[str, Any]:
@@ -224,6 +275,19 @@ def has_simulated(campaign: Campaign) -> bool:
     books = books_of(campaign)
     return any(
         campaign.store.find_run(n) is not None for n in (books.phase_name, books.flights_name)
+    )
+
+
+def simulated_design_count(campaign: Campaign) -> int:
+    """How many space-filling designs the simulator has finished for ``campaign simulate``
+    (flown or failed; imports not counted)."""
+    store = campaign.store
+    phase = store.find_run(books_of(campaign).phase_name)
+    if phase is None:
+        return 0
+    kinds = {b.iteration: b.diagnostics.get("kind") for b in store.batches(phase.id)}
+    return sum(
+        kinds.get(e.iteration) == "simulated" and e.state.final for e in store.evaluations(phase.id)
     )
 
 
@@ -258,6 +322,77 @@ def flight_rows(campaign: Campaign, evaluation: Any) -> list[dict[str, Any]]:
         for w in campaign.store.windows(evaluation.id)
     ]
     return window_rows(windows)
+
+
+def simulator_trust(campaign: Campaign, *, fly: bool = False) -> dict[str, Any] | None:
+    """The first prototypes against their simulated flights, for the ``[simulator]`` table's
+    ``trusted_designs`` or ``untrusted_designs``; None without either key or before every
+    prototype of the first batch is finished (flown, failed or abandoned).
+
+    Returns ``tolerance``, ``trusted`` (:func:`~codesign_bo.nested.simulation.simulator_agrees`
+    on each prototype's rig cost and its simulated flight's; ``None`` while a simulated flight
+    is missing and ``fly`` is false), ``later_batches`` (whether a batch was asked after the
+    first: ``trusted_designs`` only acts before one) and ``prototypes``: one row per prototype
+    with ``id``, ``cost``, ``simulated_cost`` and ``gap`` (relative; None where one did not
+    fly).  ``fly``: simulate a missing flight now (its design as built) and store it.
+    """
+    from ..nested.simulation import simulator_agrees
+
+    sim = campaign.spec.simulator
+    if sim is None or (sim.trusted_designs is None and sim.untrusted_designs is None):
+        return None
+    evals = campaign.store.evaluations(campaign.run_id)  # also while the journal is built
+    if not evals:
+        return None
+    first = min(e.iteration for e in evals)
+    mine = [e for e in evals if e.iteration == first]
+    if not all(e.state.final for e in mine):
+        return None
+    rows: list[dict[str, Any]] = []
+    missing = False
+    for e in mine:
+        rig = float(e.cost) if e.state.value == "complete" and e.cost is not None else None
+        sim_cost = None
+        if rig is not None:  # a prototype that did not fly decides alone: no agreement
+            built = campaign.built_design(e.id)
+            flight = simulated_flight(campaign, e.id, built)
+            if flight is None and fly:
+                flight = _fly_simulated(campaign, e, built)
+            if flight is None:
+                missing = True
+            elif flight.state.value == "complete" and flight.cost is not None:
+                sim_cost = float(flight.cost)
+        gap = None if rig is None or sim_cost is None else abs(rig - sim_cost) / abs(sim_cost)
+        rows.append({"id": e.id, "cost": rig, "simulated_cost": sim_cost, "gap": gap})
+    tol = sim.trust_tolerance
+    trusted: bool | None
+    if any(r["cost"] is None or (r["gap"] is not None and r["gap"] > tol) for r in rows):
+        trusted = False  # decided whatever the missing flights say
+    elif missing:
+        trusted = None
+    else:
+        trusted = simulator_agrees([(r["cost"], r["simulated_cost"]) for r in rows], tol)
+    return {
+        "tolerance": tol,
+        "trusted": trusted,
+        "later_batches": any(e.iteration != first for e in evals),
+        "prototypes": rows,
+    }
+
+
+def _fly_simulated(campaign: Campaign, e: Any, built: Mapping[str, float]) -> Any:
+    """Simulate prototype ``e``'s flight at ``built`` and store it (None without a simulator)."""
+    from ..nested.codesign import evaluate_design
+
+    plant = campaign.simulator
+    if plant is None:
+        return None
+    out = evaluate_design(plant, built, _simulator_tuner(campaign, e.iteration, e.index))
+    books = open_books(campaign, plant)
+    with campaign.store.transaction():
+        if simulated_flight(campaign, e.id, built) is None:
+            books.record_flight(e.id, {"design": dict(built), **out})
+    return simulated_flight(campaign, e.id, built)
 
 
 def _simulator_tuner(campaign: Campaign, iteration: int, index: int) -> Any:

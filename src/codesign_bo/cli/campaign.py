@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -115,6 +116,7 @@ def _suggest(name: str, out: Path | None, more: int | None, db: Path) -> None:
         if out is not None:
             check_output_file(out, "--out")
         with _load(name, db) as c:
+            _trust(c)
             designs = c.suggest(more=more)
             if not designs:
                 st = c.status()
@@ -142,6 +144,55 @@ def _suggest(name: str, out: Path | None, more: int | None, db: Path) -> None:
             f"{len(designs)} pending design(s) (ids {ids})" + (f" written to {out}" if out else ""),
             err=True,
         )
+
+
+def trust_text(t: dict) -> str:
+    """One line on the first prototypes against their simulated flights (status, suggest)."""
+    gaps = ", ".join(
+        f"{r['id']}: "
+        + (
+            "did not fly"
+            if r["cost"] is None
+            else "no simulated flight"
+            if r["gap"] is None
+            else f"{100 * r['gap']:.1f} %"
+        )
+        for r in t["prototypes"]
+    )
+    verdict = {True: "trusted", False: "not trusted", None: "undecided"}[t["trusted"]]
+    return (
+        f"simulator {verdict}: the first prototypes against their simulated flights "
+        f"(tolerance {100 * t['tolerance']:g} %): {gaps}"
+    )
+
+
+def _trust(c: Any) -> None:
+    """The [simulator] table's trust decision before a batch, with a progress bar while the
+    added simulated designs run."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    sim = c.spec.simulator
+    if sim is None or (sim.trusted_designs is None and sim.untrusted_designs is None):
+        return
+    with Progress(
+        TextColumn("[bold]simulate (trusted)"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    ) as bars:
+        bar = bars.add_task("simulations", total=None)
+        t = c.trust(progress=lambda done, total: bars.update(bar, total=total, completed=done))
+    if t is None:
+        return
+    line = trust_text(t)
+    if t["simulated_now"]:
+        line += f"; simulated {t['simulated_now']} more design(s) (trusted_designs)"
+    elif sim.untrusted_designs is not None and t["trusted"] is not True:
+        line += f"; the batch is chosen on the first {sim.untrusted_designs} simulated designs"
+    typer.echo(line, err=True)
 
 
 _AS_BUILT = typer.Option(
@@ -463,6 +514,8 @@ def status(
             + (f", {sim['imported']} imported" if sim["imported"] else "")
             + f", {sim['flights']} prototype flights; {sim['wall_time_s']:.1f} s of simulation"
         )
+    if st.get("simulator_trust"):
+        typer.echo(trust_text(st["simulator_trust"]))
 
 
 @campaign_app.command("report")

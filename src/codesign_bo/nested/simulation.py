@@ -29,7 +29,7 @@ prototypes alone.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -398,10 +398,31 @@ def evaluate_with_simulator(
     return out
 
 
+def simulator_agrees(pairs: Sequence[tuple[float | None, float | None]], tolerance: float) -> bool:
+    """Whether the first prototypes agree with their simulated flights: ``pairs`` holds each
+    one's ``(rig cost, simulated flight's cost)``, ``None`` where it did not fly (on the rig
+    or in the simulator); each must have flown in both and be within ``tolerance`` (relative
+    to the simulated cost) of it.  No prototype: no agreement.
+
+    >>> simulator_agrees([(10.5, 10.0)], 0.08), simulator_agrees([(10.5, 10.0), (12.0, 10.0)], 0.08)
+    (True, False)
+    >>> simulator_agrees([(10.5, None)], 0.08), simulator_agrees([], 0.08)
+    (False, False)
+    """
+    if not pairs:
+        return False
+    for rig, sim in pairs:
+        if rig is None or sim is None or not (math.isfinite(rig) and math.isfinite(sim)):
+            return False
+        if abs(rig - sim) > tolerance * abs(sim):
+            return False
+    return True
+
+
 def trusts_simulator(prototypes: list[Any], tolerance: float) -> bool:
-    """Whether the first iteration's ``prototypes`` (stored evaluations) say the simulator can
-    be trusted: each one flew, its simulated flight too, and its rig cost is within
-    ``tolerance`` (relative) of the simulated flight's.
+    """Whether the first iteration's ``prototypes`` (stored evaluations of a co-design run,
+    each with its simulated flight in ``result["simulated"]``) say the simulator can be
+    trusted (:func:`simulator_agrees`).
 
     >>> from types import SimpleNamespace as P
     >>> ok = P(state=P(value="complete"), cost=10.5, result={"simulated": {"best_cost": 10.0}})
@@ -409,18 +430,13 @@ def trusts_simulator(prototypes: list[Any], tolerance: float) -> bool:
     >>> trusts_simulator([ok], 0.08), trusts_simulator([ok, far], 0.08), trusts_simulator([], 0.08)
     (True, False, False)
     """
-    if not prototypes:
-        return False
+    pairs = []
     for e in prototypes:
         sim = (e.result or {}).get("simulated") if isinstance(e.result, dict) else None
         sim_cost = sim.get("best_cost") if isinstance(sim, Mapping) else None
-        if e.state.value != "complete" or e.cost is None or sim_cost is None:
-            return False
-        if not (math.isfinite(e.cost) and math.isfinite(sim_cost)):
-            return False
-        if abs(e.cost - sim_cost) > tolerance * abs(sim_cost):
-            return False
-    return True
+        rig = e.cost if e.state.value == "complete" else None
+        pairs.append((rig, sim_cost))
+    return simulator_agrees(pairs, tolerance)
 
 
 class SimulatorBooks:
