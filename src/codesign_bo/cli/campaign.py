@@ -166,23 +166,28 @@ def trust_text(t: dict) -> str:
     )
 
 
-def _trust(c: Any) -> None:
-    """The [simulator] table's trust decision before a batch, with a progress bar while the
-    added simulated designs run."""
+def _simulation_bars(label: str, transient: bool = False) -> Any:
+    """The progress bar of simulated designs (on stderr)."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    sim = c.spec.simulator
-    if sim is None or (sim.trusted_designs is None and sim.untrusted_designs is None):
-        return
-    with Progress(
-        TextColumn("[bold]simulate (trusted)"),
+    return Progress(
+        TextColumn(f"[bold]{label}"),
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
         console=Console(stderr=True),
-        transient=True,
-    ) as bars:
+        transient=transient,
+    )
+
+
+def _trust(c: Any) -> None:
+    """The [simulator] table's trust decision before a batch, with a progress bar while the
+    added simulated designs run."""
+    sim = c.spec.simulator
+    if sim is None or (sim.trusted_designs is None and sim.untrusted_designs is None):
+        return
+    with _simulation_bars("simulate (trusted)", transient=True) as bars:
         bar = bars.add_task("simulations", total=None)
         t = c.trust(progress=lambda done, total: bars.update(bar, total=total, completed=done))
     if t is None:
@@ -407,8 +412,6 @@ def simulate(
     """Simulated evaluations into the campaign file: space-filling designs tuned in the
     simulator and a simulated flight of each pending prototype (never prototypes, never
     priced); suggest then uses both sources."""
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from ..campaign.names import shown
 
@@ -436,13 +439,7 @@ def simulate(
                 )
                 return
             c.require_simulator()  # before the progress bar
-            with Progress(
-                TextColumn("[bold]simulate"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TimeElapsedColumn(),
-                console=Console(stderr=True),
-            ) as bars:
+            with _simulation_bars("simulate") as bars:
                 bar = bars.add_task("simulations", total=None)
                 stop.on_interrupt(bars.stop)
                 r = c.simulate(
