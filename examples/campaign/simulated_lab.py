@@ -25,7 +25,13 @@ test's run).
 With ``--simulator`` as well, the campaign has the BAT model as its simulator (a
 ``[simulator]`` table added to the space file): ``campaign simulate`` tunes 12 simulated
 designs before the first prototype and simulates each batch's flights after each ``suggest``,
-so that every ``tune`` starts warm.
+so that every ``tune`` starts warm.  ``--trusted-designs 48`` adds ``trusted_designs = 48``
+to that table (``suggest`` then simulates up to 48 designs once the first prototypes agree
+with their simulated flights); ``--mismatch none`` flies a channel that is the model but for
+its noise and build error.
+
+    python examples/campaign/simulated_lab.py --plant bat-lab --simulator --mismatch none \\
+        --trusted-designs 48 --db /tmp/trust.sqlite --name lab
 """
 
 from __future__ import annotations
@@ -121,12 +127,14 @@ def bat_lab(args: argparse.Namespace) -> dict:
     """The campaign against the virtual water channel (see the module docstring)."""
     from codesign_bo.plants.bat import BatLabPlant, RigProfile
 
-    plant = BatLabPlant(RigProfile.default(seed=args.seed))
+    plant = BatLabPlant(RigProfile.for_level(args.mismatch, seed=args.seed))
     space = Path(args.space or Path(__file__).with_name("bat-lab-space.toml"))
     if args.quick:
         space = _quick_space(space, Path(args.db).with_suffix(".space.toml"))
     if args.simulator:  # the BAT model beside the channel: the [simulator] table
         text = space.read_text() + '\n[simulator]\nplant = "bat"\ndesigns = 12\n'
+        if args.trusted_designs:  # more simulated designs once the first prototypes agree
+            text += f"trusted_designs = {args.trusted_designs}\n"
         space = Path(args.db).with_suffix(".sim-space.toml")
         space.write_text(text)
     init = ["campaign", "init", args.name, "--space", str(space), "--db", args.db]
@@ -264,6 +272,19 @@ def main(argv: list[str] | None = None) -> dict:
         "--simulator",
         action="store_true",
         help="bat-lab: the BAT model as the campaign's simulator ([simulator] plant = bat)",
+    )
+    ap.add_argument(
+        "--mismatch",
+        default="default",
+        choices=["none", "default", "large"],
+        help="bat-lab: how far the channel is from the model (RigProfile.for_level)",
+    )
+    ap.add_argument(
+        "--trusted-designs",
+        type=int,
+        default=None,
+        help="bat-lab --simulator: [simulator] trusted_designs (e.g. 48: more simulated designs "
+        "once the first prototypes agree with their simulated flights)",
     )
     args = ap.parse_args(argv)
     if args.plant == "bat-lab":
