@@ -171,6 +171,12 @@ def test_the_cli_says_what_the_first_prototypes_decided(tmp_path):
     r = runner.invoke(app, ["campaign", "suggest", "c", "--db", str(db)])
     assert r.exit_code == 0, r.output
     assert "simulator trusted" in r.output and "simulated 4 more design(s)" in r.output
+    with Campaign.load("c", db=db) as c:  # the second batch flown: suggest says no more
+        for a in c.status()["pending"]:
+            c.tune(a["id"], FirstOrderToyPlant(tau=SAME).start(a["design"]))
+    r = runner.invoke(app, ["campaign", "suggest", "c", "--db", str(db)])
+    assert r.exit_code == 0, r.output
+    assert "simulator trusted" not in r.output
     r = runner.invoke(app, ["campaign", "status", "c", "--db", str(db)])
     assert "simulator trusted" in r.output and "tolerance 50 %" in r.output
     r = runner.invoke(app, ["campaign", "status", "c", "--json", "--db", str(db)])

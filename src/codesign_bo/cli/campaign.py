@@ -190,7 +190,7 @@ def _trust(c: Any) -> None:
     with _simulation_bars("simulate (trusted)", transient=True) as bars:
         bar = bars.add_task("simulations", total=None)
         t = c.trust(progress=lambda done, total: bars.update(bar, total=total, completed=done))
-    if t is None:
+    if t is None or t["later_batches"]:  # said before the second batch; status says it after
         return
     line = trust_text(t)
     if t["simulated_now"]:
