@@ -134,6 +134,12 @@ class SimulatorSpec:
     untrusted_designs: int | None = None
     trust_tolerance: float = TRUST_TOLERANCE
 
+    @property
+    def decides_trust(self) -> bool:
+        """Whether the first prototypes decide how far the simulator is trusted
+        (``trusted_designs`` or ``untrusted_designs`` set)."""
+        return self.trusted_designs is not None or self.untrusted_designs is not None
+
     @classmethod
     def from_value(cls, value: Any, name: str, default: Any) -> SimulatorSpec | None:
         """The checked table (``None`` or a :class:`SimulatorSpec` pass through); a mistake
@@ -336,10 +342,10 @@ def simulator_trust(campaign: Campaign, *, fly: bool = False) -> dict[str, Any] 
     with ``id``, ``cost``, ``simulated_cost`` and ``gap`` (relative; None where one did not
     fly).  ``fly``: simulate a missing flight now (its design as built) and store it.
     """
-    from ..nested.simulation import simulator_agrees
+    from ..nested.simulation import relative_gap, simulator_agrees
 
     sim = campaign.spec.simulator
-    if sim is None or (sim.trusted_designs is None and sim.untrusted_designs is None):
+    if sim is None or not sim.decides_trust:
         return None
     evals = campaign.store.evaluations(campaign.run_id)  # also while the journal is built
     if not evals:
@@ -362,7 +368,7 @@ def simulator_trust(campaign: Campaign, *, fly: bool = False) -> dict[str, Any] 
                 missing = True
             elif flight.state.value == "complete" and flight.cost is not None:
                 sim_cost = float(flight.cost)
-        gap = None if rig is None or sim_cost is None else abs(rig - sim_cost) / abs(sim_cost)
+        gap = relative_gap(rig, sim_cost)
         rows.append({"id": e.id, "cost": rig, "simulated_cost": sim_cost, "gap": gap})
     tol = sim.trust_tolerance
     trusted: bool | None

@@ -185,7 +185,7 @@ def _trust(c: Any) -> None:
     """The [simulator] table's trust decision before a batch, with a progress bar while the
     added simulated designs run."""
     sim = c.spec.simulator
-    if sim is None or (sim.trusted_designs is None and sim.untrusted_designs is None):
+    if sim is None or not sim.decides_trust:
         return
     with _simulation_bars("simulate (trusted)", transient=True) as bars:
         bar = bars.add_task("simulations", total=None)

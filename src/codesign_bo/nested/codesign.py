@@ -650,7 +650,7 @@ class NestedCoDesign:
         from .simulation import simulated_designs, trusts_simulator
 
         sim = self.strategy.simulator
-        if sim.trusted_designs is None and sim.untrusted_designs is None:
+        if not sim.decides_trust:
             return None
         books = self._sim
         evals = store.evaluations(run_id)

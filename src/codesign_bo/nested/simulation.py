@@ -51,7 +51,9 @@ __all__ = [
     "check_warm_epsilon",
     "rig_convergence",
     "evaluate_with_simulator",
+    "relative_gap",
     "simulated_designs",
+    "simulator_agrees",
     "trusts_simulator",
     "window_rows",
 ]
@@ -261,6 +263,12 @@ class SimulatorSettings:
         """Whether the paper's loop runs in the simulator before the first prototype."""
         return self.transfer or self.phase == "optimize"
 
+    @property
+    def decides_trust(self) -> bool:
+        """Whether the first prototypes decide how far the simulator is trusted
+        (``trusted_designs`` or ``untrusted_designs`` set)."""
+        return self.trusted_designs is not None or self.untrusted_designs is not None
+
 
 def check_simulator(
     simulator: Any,
@@ -398,25 +406,33 @@ def evaluate_with_simulator(
     return out
 
 
+def relative_gap(rig: float | None, simulated: float | None) -> float | None:
+    """``|J_rig - J_sim| / |J_sim|``, or None where either did not fly (or is not finite).
+
+    >>> relative_gap(10.5, 10.0), relative_gap(None, 10.0), relative_gap(0.0, 0.0)
+    (0.05, None, 0.0)
+    """
+    if rig is None or simulated is None or not (math.isfinite(rig) and math.isfinite(simulated)):
+        return None
+    diff = abs(rig - simulated)
+    if simulated == 0:
+        return 0.0 if diff == 0 else math.inf
+    return diff / abs(simulated)
+
+
 def simulator_agrees(pairs: Sequence[tuple[float | None, float | None]], tolerance: float) -> bool:
     """Whether the first prototypes agree with their simulated flights: ``pairs`` holds each
     one's ``(rig cost, simulated flight's cost)``, ``None`` where it did not fly (on the rig
-    or in the simulator); each must have flown in both and be within ``tolerance`` (relative
-    to the simulated cost) of it.  No prototype: no agreement.
+    or in the simulator); each must have flown in both and its :func:`relative_gap` be within
+    ``tolerance``.  No prototype: no agreement.
 
     >>> simulator_agrees([(10.5, 10.0)], 0.08), simulator_agrees([(10.5, 10.0), (12.0, 10.0)], 0.08)
     (True, False)
     >>> simulator_agrees([(10.5, None)], 0.08), simulator_agrees([], 0.08)
     (False, False)
     """
-    if not pairs:
-        return False
-    for rig, sim in pairs:
-        if rig is None or sim is None or not (math.isfinite(rig) and math.isfinite(sim)):
-            return False
-        if abs(rig - sim) > tolerance * abs(sim):
-            return False
-    return True
+    gaps = [relative_gap(rig, sim) for rig, sim in pairs]
+    return bool(gaps) and all(g is not None and g <= tolerance for g in gaps)
 
 
 def trusts_simulator(prototypes: list[Any], tolerance: float) -> bool:
