@@ -66,7 +66,9 @@ def simulated_rows(c: Campaign) -> list[tuple]:
     ("table", "field", "words"),
     [
         ('plant = "cfd"', "simulator.plant", "must be one of bat, spring-mass, toy"),
-        ("designs = 3", "simulator.plant", "missing"),
+        ("plant = 3", "simulator.plant", '"module:Class"'),
+        ('plant = "my lab:Model"', "simulator.plant", "dotted Python names"),
+        ("designs = 3\n[simulator.settings]\ntau = 1.0", "simulator.settings", "names no plant"),
         ('plant = "toy"\ndesigns = 0', "simulator.designs", "integer >= 1"),
         ('plant = "toy"\nmodel = "kriging"', "simulator.model", "ar1"),
         ('plant = "toy"\nwarm_start = "yes"', "simulator.warm_start", "true or false"),

@@ -292,7 +292,9 @@ class Campaign:
     @property
     def simulator(self) -> Any:
         """The campaign's simulator plant: the one given, else the space file's
-        ``[simulator]`` (built and checked when first asked for), else None."""
+        ``[simulator]`` (built and checked when first asked for; refused, naming
+        ``simulator.plant``, when its class cannot be imported or the table names no plant and
+        none was given), else None."""
         if self._simulator is None and self.spec.simulator is not None:
             plant = self.spec.simulator.build()
             check_campaign_simulator(plant, self.spec)

@@ -7,7 +7,9 @@ A lab's calibrated simulator is a cheap second source of ``J`` (strategy ``sim-i
 .. code-block:: toml
 
     [simulator]
-    plant = "bat"               # a plant known to the project: bat, spring-mass or toy
+    plant = "bat"               # a plant known to the project: bat, spring-mass or toy;
+                                # or your own class, "module:Class" (importable); or no
+                                # plant key: the simulator is given in Python (simulator=)
     designs = 12                # simulated designs of `campaign simulate` (default 12)
     model = "ar1"               # the multi-source model: ar1 (default) or prior-mean
     warm_start = true           # each rig flight starts from a simulated flight (default)
@@ -52,7 +54,25 @@ data a campaign is exactly as before.
 >>> SimulatorSpec.from_value({"plant": "cfd"}, "simulator", None)
 Traceback (most recent call last):
 ...
-codesign_bo.errors.InvalidInputError: simulator.plant: must be one of bat, spring-mass, toy, got 'cfd'
+codesign_bo.errors.InvalidInputError: simulator.plant: must be one of bat, spring-mass, toy, or "module:Class" (your own plant class), got 'cfd'
+
+Your own plant class is named by its import path (its module importable: installed, or on
+``PYTHONPATH``), its ``[simulator.settings]`` its keyword arguments; it is imported when the
+simulator is first needed (``init``, ``simulate``, ``suggest``, ``tune``), so a PC without
+it can still read the campaign (``status``, ``export``, ``report``):
+
+>>> spec = SimulatorSpec.from_value({"plant": "codesign_bo.plants.toy:FirstOrderToyPlant",
+...                                  "settings": {"tau": 2.0}}, "simulator", None)
+>>> spec.build().tau
+2.0
+
+Without a ``plant`` key the table only configures a simulator given in Python
+(``Campaign.init(..., simulator=plant)`` and ``Campaign.load(..., simulator=plant)``):
+
+>>> SimulatorSpec.from_value({"trusted_designs": 48}, "simulator", None).build()
+Traceback (most recent call last):
+...
+codesign_bo.errors.InvalidInputError: simulator.plant: the [simulator] table names no plant, so the simulator is given in Python: pass simulator=plant to Campaign.init or Campaign.load (or name one in the table: bat, spring-mass, toy, or "module:Class")
 """
 
 from __future__ import annotations
@@ -101,6 +121,56 @@ SIMULATOR_PLANTS: dict[str, tuple[str, str]] = {
     "toy": ("codesign_bo.plants.toy", "FirstOrderToyPlant"),
 }
 
+#: What ``[simulator].plant`` may be, for error messages.
+PLANT_CHOICES = f'{", ".join(SIMULATOR_PLANTS)}, or "module:Class"'
+
+
+def _import_path(plant: str, name: str) -> tuple[str, str] | None:
+    """``"module:Class"`` as (module, class); None for another string (a mistake names
+    ``<name>.plant``)."""
+    if ":" not in plant:
+        return None
+    module, _, cls_name = plant.partition(":")
+    ok = all(part.isidentifier() for part in module.split(".")) and all(
+        part.isidentifier() for part in cls_name.split(".")
+    )
+    if not ok:
+        raise InvalidInputError(
+            f"{name}.plant",
+            f'an import path must be "module:Class" (dotted Python names), got {plant!r}',
+        )
+    return module, cls_name
+
+
+def plant_class(plant: str | None, name: str = "simulator") -> type:
+    """The class named by ``[simulator].plant``: one the project knows, or ``"module:Class"``
+    imported (a mistake names ``<name>.plant``; without a plant: the simulator is Python's)."""
+    if plant is None:
+        raise InvalidInputError(
+            f"{name}.plant",
+            "the [simulator] table names no plant, so the simulator is given in Python: pass "
+            "simulator=plant to Campaign.init or Campaign.load (or name one in the table: "
+            f"{PLANT_CHOICES})",
+        )
+    module, cls_name = SIMULATOR_PLANTS.get(plant) or _import_path(plant, name) or ("", "")
+    try:
+        obj: Any = importlib.import_module(module)
+    except ImportError as exc:
+        raise InvalidInputError(
+            f"{name}.plant",
+            f"cannot import module {module!r} ({exc}): install it, or add its folder to PYTHONPATH",
+        ) from None
+    for part in cls_name.split("."):
+        if not hasattr(obj, part):
+            raise InvalidInputError(f"{name}.plant", f"module {module!r} has no {cls_name!r}")
+        obj = getattr(obj, part)
+    if not isinstance(obj, type):
+        raise InvalidInputError(
+            f"{name}.plant", f"{plant!r} is not a class (got {type(obj).__name__})"
+        )
+    return obj
+
+
 #: The keys of the ``[simulator]`` table.
 SIMULATOR_KEYS = (
     "plant",
@@ -123,7 +193,7 @@ MAX_SIMULATED_DESIGNS = 1000
 class SimulatorSpec:
     """The ``[simulator]`` table of a space file (see the module docstring)."""
 
-    plant: str
+    plant: str | None
     settings: tuple[tuple[str, Any], ...] = ()
     designs: int = 12
     model: str = "ar1"
@@ -154,14 +224,14 @@ class SimulatorSpec:
                 f"{name}.{printable(unknown[0])}",
                 f"unknown key; known: {', '.join(SIMULATOR_KEYS)}",
             )
-        if "plant" not in value:
+        plant = value.get("plant")  # None: the simulator is given in Python
+        if plant is not None and (
+            not isinstance(plant, str)
+            or (plant not in SIMULATOR_PLANTS and _import_path(plant, name) is None)
+        ):
             raise InvalidInputError(
-                f"{name}.plant", f"missing: one of {', '.join(SIMULATOR_PLANTS)}"
-            )
-        plant = value["plant"]
-        if plant not in SIMULATOR_PLANTS:
-            raise InvalidInputError(
-                f"{name}.plant", f"must be one of {', '.join(SIMULATOR_PLANTS)}, got {plant!r}"
+                f"{name}.plant",
+                f"must be one of {PLANT_CHOICES} (your own plant class), got {plant!r}",
             )
         settings = value.get("settings", {})
         if not isinstance(settings, Mapping):
@@ -193,10 +263,25 @@ class SimulatorSpec:
         return spec
 
     def _check_settings(self, name: str) -> None:
-        """The plant's settings must be keyword arguments of its class."""
-        module, cls_name = SIMULATOR_PLANTS[self.plant]
-        cls = getattr(importlib.import_module(module), cls_name)
-        params = inspect.signature(cls).parameters
+        """The plant's settings must be keyword arguments of its class (checked here for a
+        plant the project knows; for an imported class when it is built, and not at all for
+        a plant given in Python, which has its settings already)."""
+        if self.plant in SIMULATOR_PLANTS:
+            self._check_settings_of(plant_class(self.plant, name), name)
+        elif self.plant is None and self.settings:
+            raise InvalidInputError(
+                f"{name}.settings",
+                "the table names no plant (the simulator is given in Python, with its own "
+                "settings): remove [simulator.settings] or name the plant",
+            )
+
+    def _check_settings_of(self, cls: type, name: str) -> None:
+        try:
+            params = inspect.signature(cls).parameters
+        except (TypeError, ValueError):  # a class whose signature Python cannot read
+            return
+        if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
+            return
         for key, _ in self.settings:
             if key not in params or key == "self":
                 known = [p for p in params if p != "self"]
@@ -207,7 +292,7 @@ class SimulatorSpec:
 
     def to_mapping(self) -> dict[str, Any]:
         """The table as the space file holds it."""
-        out: dict[str, Any] = {"plant": self.plant}
+        out: dict[str, Any] = {} if self.plant is None else {"plant": self.plant}
         if self.settings:
             out["settings"] = dict(self.settings)
         out |= {"designs": self.designs, "model": self.model, "warm_start": self.warm_start}
@@ -225,15 +310,22 @@ class SimulatorSpec:
         return out
 
     def build(self) -> Any:
-        """The simulator plant (its settings checked by the plant itself)."""
-        module, cls_name = SIMULATOR_PLANTS[self.plant]
-        cls = getattr(importlib.import_module(module), cls_name)
+        """The simulator plant (its settings checked by the plant itself); refused, naming
+        ``simulator.plant``, when the table names none (the simulator is then Python's) or
+        its class cannot be imported."""
+        cls = plant_class(self.plant)
+        if self.plant not in SIMULATOR_PLANTS:
+            self._check_settings_of(cls, "simulator")
         try:
             return cls(**dict(self.settings))
         except InvalidInputError as exc:
             raise InvalidInputError(f"simulator.settings.{exc.field}", exc.problem) from None
         except (TypeError, ValueError) as exc:
             raise InvalidInputError("simulator.settings", str(exc)) from None
+        except Exception as exc:  # your own class's constructor failed
+            raise InvalidInputError(
+                "simulator.plant", f"{self.plant}(...) failed: {type(exc).__name__}: {exc}"
+            ) from None
 
 
 def _trust_keys(
