@@ -40,7 +40,6 @@ SOURCES: dict[str, tuple[str, ...]] = {
     "default": (
         "benchmark",
         "sim_informed_default_crash_rows.json",
-        "sim_informed_default_seeds30_49.json",
     ),
     "none": (
         "sim_informed_none_crash_rows.json",
@@ -61,6 +60,7 @@ SETTINGS = {
     "ar1-eps01-trust": "12, then 48 once the first prototypes agree",
     "ar1-eps01-d48-untrust": "48 first, then 12 once they disagree",
     "ar1-eps01-opt": "the simulator optimized first",
+    "ar1-opt": "the simulator optimized first, warm flights to 0.1 %",
 }
 LAB, TRANSFER, DEFAULT = "local-penalization", "sim-transfer", "ar1-eps01"
 ALPHA = 0.05
