@@ -66,6 +66,8 @@ LAB, TRANSFER, DEFAULT = "local-penalization", "sim-transfer", "ar1-eps01"
 ALPHA = 0.05
 #: "about one batch" at none: the first two prototypes and one batch of four
 ONE_BATCH = 6
+#: fewer seeds in common than this: a target is "not measured", not met or missed
+MIN_SEEDS = 10
 
 
 def level_runs(level: str) -> list[dict[str, Any]]:
@@ -89,6 +91,11 @@ def level_runs(level: str) -> list[dict[str, Any]]:
                 seen.add(key)
                 out.append(r)
     return out
+
+
+def _enough(pair: dict[str, Any] | None) -> dict[str, Any] | None:
+    """A comparison over at least ``MIN_SEEDS`` common seeds, else None (not measured)."""
+    return pair if pair is not None and pair["seeds"] >= MIN_SEEDS else None
 
 
 def _decided(pair: dict[str, Any] | None) -> str | None:
@@ -118,9 +125,9 @@ def check(level: str, runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
         if arm not in summ:
             continue
         m = summ[arm]
-        vs_lab = si.paired(results, arm, LAB)
-        vs_transfer = si.paired(results, arm, TRANSFER)
-        vs_default = None if arm == DEFAULT else si.paired(results, arm, DEFAULT)
+        vs_lab = _enough(si.paired(results, arm, LAB))
+        vs_transfer = _enough(si.paired(results, arm, TRANSFER))
+        vs_default = None if arm == DEFAULT else _enough(si.paired(results, arm, DEFAULT))
         targets: dict[str, bool | None] = {}
         if level == "default":
             targets["half"] = None if vs_lab is None else vs_lab["prototypes_median_ratio"] <= 0.5
@@ -158,7 +165,8 @@ def check(level: str, runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def render(rows: list[dict[str, Any]]) -> str:
     mark = {True: "met", False: "**not met**", None: "not measured"}
     lines = [
-        "| level | setting | seeds | prototypes (median; ratio to lab-only) "
+        "| level | setting | seeds | prototypes (median; ratio of medians to lab-only's on "
+        "their common seeds) "
         "| regret against lab-only: lower / higher | against sim-only transfer "
         "| against the default | targets |",
         "|---|---|---|---|---|---|---|---|",
@@ -190,10 +198,13 @@ def render(rows: list[dict[str, Any]]) -> str:
     by_arm: dict[str, list[bool | None]] = {}
     for r in rows:
         by_arm.setdefault(r["arm"], []).extend(r["targets"].values())
-    counts = {arm: (sum(v is True for v in vs), len(vs)) for arm, vs in by_arm.items()}
+    counts = {
+        arm: (sum(v is True for v in vs), sum(v is not None for v in vs))
+        for arm, vs in by_arm.items()
+    }
     lines.append(
         "* Targets met over the three levels: "
-        + "; ".join(f"{SETTINGS[a]} {k} of {n}" for a, (k, n) in counts.items())
+        + "; ".join(f"{SETTINGS[a]} {k} of the {n} measured" for a, (k, n) in counts.items())
         + "."
     )
     return "\n".join(lines)

@@ -95,7 +95,14 @@ def test_about_one_batch_at_none_is_six_prototypes_and_a_transfer_within_1pct_as
 
 
 def test_the_report_names_what_is_not_met(targets):
-    runs = rows("none", mine=[(0.3, 10)] * 8, lab=[(0.3, 20)] * 8, transfer=[(0.5, 1)] * 8)
+    runs = rows("none", mine=[(0.3, 10)] * 10, lab=[(0.3, 20)] * 10, transfer=[(0.5, 1)] * 10)
     text = targets.render(targets.check("none", runs))
     assert "batch **not met**" in text and "transfer-better met" in text
-    assert "misses 1 % of J*_rig in 8 of 8 seeds" in text
+    assert "misses 1 % of J*_rig in 10 of 10 seeds" in text
+
+
+def test_too_few_common_seeds_measure_no_target(targets):
+    runs = rows("large", mine=[(0.9, 8)] * 5, lab=[(0.1, 20)] * 5, transfer=[(0.1, 1)] * 5)
+    (r,) = [x for x in targets.check("large", runs) if x["arm"] == "ar1-eps01-d48"]
+    assert set(r["targets"].values()) == {None}
+    assert "not measured" in targets.render([r])
