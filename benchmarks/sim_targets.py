@@ -63,7 +63,6 @@ SETTINGS = {
     "ar1-opt": "the simulator optimized first, warm flights to 0.1 %",
 }
 LAB, TRANSFER, DEFAULT = "local-penalization", "sim-transfer", "ar1-eps01"
-ALPHA = 0.05
 #: "about one batch" at none: the first two prototypes and one batch of four
 ONE_BATCH = 6
 #: fewer seeds in common than this: a target is "not measured", not met or missed
@@ -100,7 +99,7 @@ def _enough(pair: dict[str, Any] | None) -> dict[str, Any] | None:
 
 def _decided(pair: dict[str, Any] | None) -> str | None:
     """ "better", "worse" or None (not decided) for the setting against the other."""
-    if pair is None or pair["regret_sign_test_p"] >= ALPHA:
+    if pair is None or not pair["regret_decided"]:  # the sign test's own p < ALPHA
         return None
     return "better" if pair["regret_lower"] > pair["regret_higher"] else "worse"
 

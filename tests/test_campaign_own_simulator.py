@@ -165,3 +165,14 @@ def test_a_table_without_a_plant_configures_the_python_simulator(tmp_path):
         Campaign.init("other", CampaignSpec.from_toml(TOY + "\n[simulator]\n" + keys), db=db)
     with Campaign.load("python", db=db, simulator=FirstOrderToyPlant()) as c:
         assert c.simulate(12)["designs"] == 2
+
+
+def test_plant_class_refuses_what_is_neither_known_nor_an_import_path():
+    from codesign_bo.campaign.simulator import plant_class
+
+    for bad in ("cfd", 3, ""):
+        with pytest.raises(
+            InvalidInputError, match='simulator.plant: must be one of .*"module:Class"'
+        ):
+            plant_class(bad)
+    assert plant_class("toy") is FirstOrderToyPlant

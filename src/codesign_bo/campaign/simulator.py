@@ -142,6 +142,17 @@ def _import_path(plant: str, name: str) -> tuple[str, str] | None:
     return module, cls_name
 
 
+def _plant_location(plant: Any, name: str) -> tuple[str, str]:
+    """(module, class) of ``[simulator].plant``: a plant the project knows or an import path;
+    anything else is refused, naming ``<name>.plant``."""
+    found = isinstance(plant, str) and (SIMULATOR_PLANTS.get(plant) or _import_path(plant, name))
+    if not found:
+        raise InvalidInputError(
+            f"{name}.plant", f"must be one of {PLANT_CHOICES} (your own plant class), got {plant!r}"
+        )
+    return found
+
+
 def plant_class(plant: str | None, name: str = "simulator") -> type:
     """The class named by ``[simulator].plant``: one the project knows, or ``"module:Class"``
     imported (a mistake names ``<name>.plant``; without a plant: the simulator is Python's)."""
@@ -152,7 +163,7 @@ def plant_class(plant: str | None, name: str = "simulator") -> type:
             "simulator=plant to Campaign.init or Campaign.load (or name one in the table: "
             f"{PLANT_CHOICES})",
         )
-    module, cls_name = SIMULATOR_PLANTS.get(plant) or _import_path(plant, name) or ("", "")
+    module, cls_name = _plant_location(plant, name)
     try:
         obj: Any = importlib.import_module(module)
     except ImportError as exc:
@@ -225,14 +236,8 @@ class SimulatorSpec:
                 f"unknown key; known: {', '.join(SIMULATOR_KEYS)}",
             )
         plant = value.get("plant")  # None: the simulator is given in Python
-        if plant is not None and (
-            not isinstance(plant, str)
-            or (plant not in SIMULATOR_PLANTS and _import_path(plant, name) is None)
-        ):
-            raise InvalidInputError(
-                f"{name}.plant",
-                f"must be one of {PLANT_CHOICES} (your own plant class), got {plant!r}",
-            )
+        if plant is not None:
+            _plant_location(plant, name)  # checked now, imported when first needed
         settings = value.get("settings", {})
         if not isinstance(settings, Mapping):
             raise InvalidInputError(f"{name}.settings", f"must be a table, got {settings!r}")
