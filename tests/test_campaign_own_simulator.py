@@ -105,6 +105,33 @@ def test_a_pc_without_the_module_reads_the_campaign_and_is_told_what_is_missing(
     assert "PYTHONPATH" in r.output and "Traceback" not in r.output
 
 
+def test_a_module_in_the_current_directory_is_found_as_python_m_finds_it(tmp_path, monkeypatch):
+    """The ``codesign-bo`` command does not have the current directory on its path; a lab's
+    module there is found all the same, by the process pool's workers too, and the path is
+    left as it was where the module is not there either."""
+    folder = tmp_path / "lab"
+    folder.mkdir()
+    (folder / "my_cwd_sim.py").write_text(MODULE)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", ".", str(folder))])
+    monkeypatch.chdir(folder)
+    db = tmp_path / "c.sqlite"
+    path = space(tmp_path, 'plant = "my_cwd_sim:LabModel"\ndesigns = 4')
+    try:
+        assert cli("campaign", "init", "c", "--space", str(path), "--db", str(db)).exit_code == 0
+        r = cli("campaign", "simulate", "c", "--db", str(db), "--workers", "2")
+        assert r.exit_code == 0, r.output
+        assert sys.path[-1] == str(folder)  # at the end: it shadows nothing installed
+        with Campaign.load("c", db=db) as c:
+            assert type(c.simulator).__module__ == "my_cwd_sim"
+            assert len(simulated(c)) == 4
+        before = list(sys.path)
+        r = cli("campaign", "init", "d", "--space", str(space(tmp_path, 'plant = "nowhere_x:M"')))
+        assert r.exit_code == 2 and "run the command in its folder" in r.output
+        assert sys.path == before
+    finally:
+        sys.modules.pop("my_cwd_sim", None)
+
+
 @pytest.mark.parametrize(
     ("table", "words"),
     [

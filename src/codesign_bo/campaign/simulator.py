@@ -82,6 +82,7 @@ import inspect
 import math
 import os
 import sqlite3
+import sys
 import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Executor, as_completed
@@ -153,6 +154,27 @@ def _plant_location(plant: Any, name: str) -> tuple[str, str]:
     return found
 
 
+def _import_module(module: str) -> Any:
+    """``module`` imported; one found nowhere else is looked for in the current directory as
+    well (as ``python -m`` finds it), which the ``codesign-bo`` command does not have on its
+    path.  The directory is added at the end of ``sys.path`` (where it finds the module), so it
+    shadows no installed module, and a process pool started afterwards inherits it."""
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        here = os.getcwd()
+        known = {os.path.abspath(p or os.curdir) for p in sys.path}
+        if exc.name != module.partition(".")[0] or here in known:
+            raise
+        sys.path.append(here)
+        importlib.invalidate_caches()
+        try:
+            return importlib.import_module(module)
+        except ImportError:
+            sys.path.remove(here)  # not there either: the path as it was
+            raise
+
+
 def plant_class(plant: str | None, name: str = "simulator") -> type:
     """The class named by ``[simulator].plant``: one the project knows, or ``"module:Class"``
     imported (a mistake names ``<name>.plant``; without a plant: the simulator is Python's)."""
@@ -165,11 +187,12 @@ def plant_class(plant: str | None, name: str = "simulator") -> type:
         )
     module, cls_name = _plant_location(plant, name)
     try:
-        obj: Any = importlib.import_module(module)
+        obj: Any = _import_module(module)
     except ImportError as exc:
         raise InvalidInputError(
             f"{name}.plant",
-            f"cannot import module {module!r} ({exc}): install it, or add its folder to PYTHONPATH",
+            f"cannot import module {module!r} ({exc}): install it, run the command in its "
+            "folder, or add its folder to PYTHONPATH",
         ) from None
     for part in cls_name.split("."):
         if not hasattr(obj, part):
