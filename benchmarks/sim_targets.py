@@ -44,6 +44,7 @@ SOURCES: dict[str, tuple[str, ...]] = {
     "none": (
         "sim_informed_none_crash_rows.json",
         "sim_informed_none_seeds30_59.json",
+        "sim_informed_none_seeds60_164.json",
         "sim_informed_none.json",
     ),
     "large": (
