@@ -397,3 +397,41 @@ def test_a_joint_run_on_bat_lab_is_judged_on_the_truth_of_its_own_setting():
     assert set(design) == {"x_cm_offset", "area_h"}
     assert out["true_cost"] == problem.true_cost(design, control)
     assert out["regret"] == pytest.approx(out["true_cost"] - problem.optimum_cost)
+
+
+def test_a_resumed_cell_whose_strategy_settings_changed_is_refused_by_name(tmp_path):
+    """Each stored task records its strategy's settings; resuming a cell whose strategy has
+    other settings today (a default changed since) is refused, naming them, so one cell never
+    mixes two settings; a task stored before tasks recorded settings is taken as today's."""
+    import sqlite3
+
+    from codesign_bo.benchmark.problems import load_problem
+    from codesign_bo.benchmark.runner import strategy_config
+
+    out = tmp_path / "bench"
+    args = ["benchmark", "--plant", "spring-mass", "--quick", "--strategies", "random",
+            "--batch-sizes", "2", "--seeds", "0", "--workers", "1", "--executor", "serial",
+            "--out", str(out)]  # fmt: skip
+    assert _cli(*args).returncode == 0
+    db = out / "benchmark.sqlite"
+    con = sqlite3.connect(db)
+    (config,) = con.execute("SELECT config FROM runs WHERE name = 'random/b2/s0'").fetchone()
+    config = json.loads(config)
+    today = strategy_config("random", load_problem("spring-mass", quick=True))
+    assert config["strategy"] == today
+    changed = config | {"strategy": today | {"batch_rule": "thompson"}}
+    con.execute("UPDATE runs SET config = ? WHERE name = 'random/b2/s0'", (json.dumps(changed),))
+    con.commit()
+    refused = _cli(*args, "--resume")
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1, refused.stderr
+    assert refused.stderr.startswith("error: --resume: the random tasks in ")
+    assert "other settings than random's today (batch_rule, e.g. random/b2/s0)" in refused.stderr
+    # the stored task is untouched, and one stored without settings resumes
+    (kept,) = con.execute("SELECT config FROM runs WHERE name = 'random/b2/s0'").fetchone()
+    assert json.loads(kept) == changed
+    older = {k: v for k, v in config.items() if k != "strategy"}
+    con.execute("UPDATE runs SET config = ? WHERE name = 'random/b2/s0'", (json.dumps(older),))
+    con.commit()
+    con.close()
+    resumed = _cli(*args, "--resume")
+    assert resumed.returncode == 0 and "benchmark: 0 tasks run (1 stored" in resumed.stderr

@@ -6,6 +6,10 @@ written to ``DIR/benchmark.sqlite`` (:class:`~codesign_bo.store.Store`: one run 
 ``strategy/bN/sS``, its config holding the task and its metrics) as soon as it ends, so an
 interrupted benchmark loses at most the tasks in flight and ``resume=True`` runs only the
 missing ones.  A run named ``benchmark`` records the problem; a resumed benchmark must match.
+Each task also records its strategy's settings (``Strategy.config``); a resumed benchmark whose
+strategy has other settings today (a default changed since) is refused, naming them, rather
+than mixing the two in one cell (tasks stored before settings were recorded are taken as
+today's).
 """
 
 from __future__ import annotations
@@ -18,12 +22,20 @@ from typing import Any
 
 from ..errors import InvalidInputError
 from ..execution import make_executor
-from ..settings import upgrade_config
+from ..settings import differences, upgrade_config
 from ..store import Store
 from .problems import load_problem
 from .tasks import Task, run_task
 
-__all__ = ["STORE_NAME", "invocations", "load_results", "record_invocation", "run_benchmark"]
+__all__ = [
+    "STORE_NAME",
+    "check_settings",
+    "invocations",
+    "load_results",
+    "record_invocation",
+    "run_benchmark",
+    "strategy_config",
+]
 
 STORE_NAME = "benchmark.sqlite"
 _META = "benchmark"
@@ -118,9 +130,11 @@ def run_benchmark(
     """
     out = check_out(out, plant, quick=quick, resume=resume)
     t0 = time.perf_counter()
+    wanted = _unique(tasks)
+    settings = check_settings(wanted, out, plant, quick=quick)
     with Store(out / STORE_NAME) as store:
         done = {r.name for r in store.runs()}
-        todo = [t for t in _unique(tasks) if t.name not in done]
+        todo = [t for t in wanted if t.name not in done]
         results: list[dict[str, Any]] = []
         own = not isinstance(executor, Executor)
         pool = (
@@ -145,7 +159,8 @@ def run_benchmark(
                     except Exception as exc:  # the executor failed (a worker died)
                         m = {**task.to_dict(), "error": f"{type(exc).__name__}: {exc}"}
                     if "error" not in m:
-                        store.create_run(task.name, {"task": task.to_dict(), "metrics": m})
+                        record = {"task": task.to_dict(), "metrics": m}
+                        store.create_run(task.name, record | {"strategy": settings[task.strategy]})
                     results.append(m)
                     if on_done:
                         on_done(task, m, len(results), len(todo))
@@ -153,6 +168,41 @@ def run_benchmark(
             if own:
                 pool.shutdown(wait=True, cancel_futures=True)
     return results, {"total_s": time.perf_counter() - t0, "tasks": len(todo)}
+
+
+def strategy_config(name: str, problem: Any) -> dict[str, Any]:
+    """The settings the strategy ``name`` runs with on ``problem`` (what a task records), as
+    :func:`~.tasks.run_task` builds it."""
+    from ..nested.strategies import get_strategy
+
+    return get_strategy(name, extremum_seeking=problem.extremum_seeking).config()
+
+
+def check_settings(
+    tasks: Sequence[Task], out: str | Path, plant: str, *, quick: bool
+) -> dict[str, dict[str, Any]]:
+    """Refuse to resume a cell of ``out`` whose stored tasks ran with other strategy settings
+    than today's (naming them); returns each strategy's settings today, by name."""
+    problem = load_problem(plant, quick=quick)
+    settings = {name: strategy_config(name, problem) for name in {t.strategy for t in tasks}}
+    path = Path(out) / STORE_NAME
+    if not path.is_file():
+        return settings
+    with Store(path) as store:
+        stored = {r.name: r.config for r in store.runs()}
+    for t in tasks:
+        config = stored.get(t.name)
+        if not isinstance(config, dict) or "strategy" not in config:
+            continue  # not stored, or stored before tasks recorded their settings
+        diff = differences(config["strategy"], settings[t.strategy])
+        if diff:
+            raise InvalidInputError(
+                "--resume",
+                f"the {t.strategy} tasks in {str(out)!r} ran with other settings than "
+                f"{t.strategy}'s today ({', '.join(diff)}, e.g. {t.name}); benchmark it into "
+                "another --out directory",
+            )
+    return settings
 
 
 def _unique(tasks: Iterable[Task]) -> list[Task]:

@@ -113,6 +113,7 @@ def benchmark(
     from ..benchmark.runner import (
         STORE_NAME,
         check_out,
+        check_settings,
         invocations,
         load_results,
         record_invocation,
@@ -183,6 +184,7 @@ def benchmark(
             raise InvalidInputError("--out", exc.problem) from None
         try:
             check_out(out, plant, quick=quick, resume=resume)
+            check_settings(tasks, out, plant, quick=quick)  # a cell never mixes two settings
             record_invocation(out, command)
         except BaseException:
             lock.release()
