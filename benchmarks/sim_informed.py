@@ -43,9 +43,11 @@ from typing import Any
 #: was before warm_epsilon = 0.01 became its default; the ``-n2`` arms as it stopped before
 #: n = 1 did; ``ar1-ms-best`` recommends (and stops) on the multi-source posterior instead of
 #: the rig-only GP; ``ar1-opt`` runs the paper's loop in the simulator first (its first
-#: prototype is sim-transfer's); ``ar1-eps01`` is the default (warm rig flights to 1 %);
-#: ``ar1-eps01-d48`` also simulates 48 designs first, ``ar1-eps01-opt`` also optimizes the
-#: simulator first, ``ar1-eps01-n2`` stops by the paper's n = 2.
+#: prototype is sim-transfer's); ``ar1-eps01`` is the default before 48 designs first (warm
+#: rig flights to 1 %); ``ar1-eps01-d48`` also simulates 48 designs first,
+#: ``ar1-eps01-d48-untrust`` is the default (48 first, then 12 once the first prototypes
+#: disagree), ``ar1-eps01-opt`` also optimizes the simulator first, ``ar1-eps01-n2`` stops by
+#: the paper's n = 2.  Every arm keeps all its simulated designs unless it says otherwise.
 ARMS: dict[str, tuple[str, dict[str, Any] | None]] = {
     "ar1": ("sim-informed", {"model": "ar1", "convergence_n": 1}),
     "ar1-ms-best": (
@@ -138,7 +140,8 @@ def arm_codesign(
     name, changes = ARMS[arm]
     sim = None
     if changes is not None:  # an arm's warm flights: the study's, unless it says otherwise
-        sim = SimulatorSettings(**{"designs": designs, "warm_epsilon": None, **changes})
+        base = {"designs": designs, "warm_epsilon": None, "untrusted_designs": None}
+        sim = SimulatorSettings(**(base | changes))
     codesign = NestedCoDesign(
         problem.plant(),
         settings=problem.base.codesign_settings(batch_size, seed),
@@ -519,7 +522,9 @@ def table(results: dict[str, Any]) -> str:
 #: the benchmark's strategy names of this script's arms
 BENCHMARK_ARMS = {
     "local-penalization": "local-penalization",
-    "sim-informed": "ar1-eps01",  # its default warm_epsilon = 0.01 (before: ar1)
+    # its default: 48 designs first, then 12 once distrusted (before: ar1-eps01, and before
+    # that ar1); a benchmark store refuses to resume a cell run with other settings
+    "sim-informed": "ar1-eps01-d48-untrust",
     "sim-transfer": "sim-transfer",
 }
 
@@ -606,7 +611,7 @@ def lab_recommendation(results: dict[str, Any], level: str = "default") -> dict[
 
 
 #: The arms of the figure unless ``--figure-arms`` says otherwise: lab-only, the default, sim-only.
-FIGURE_ARMS = ("local-penalization", "ar1-eps01", "sim-transfer")
+FIGURE_ARMS = ("local-penalization", "ar1-eps01-d48-untrust", "sim-transfer")
 
 
 def plot(
@@ -632,9 +637,10 @@ def plot(
         "ar1-n2": "C4",
         "ar1-ms-best": "C5",
         "ar1-opt": "C6",
-        "ar1-eps01": "C2",
+        "ar1-eps01": "C1",
         "ar1-eps01-d48": "C8",
         "ar1-eps01-opt": "C9",
+        "ar1-eps01-d48-untrust": "C2",
     }
     labels = {
         "local-penalization": "lab-only",
@@ -643,7 +649,8 @@ def plot(
         "ar1-n2": "sim-informed, the paper's n = 2 (stops only)",
         "ar1-ms-best": "sim-informed, best on the multi-source posterior",
         "ar1-opt": "sim-informed, the simulator optimized first",
-        "ar1-eps01": "sim-informed (default: warm rig flights to 1 %)",
+        "ar1-eps01": "sim-informed, 12 simulated designs first (the default before)",
+        "ar1-eps01-d48-untrust": "sim-informed (default: 48 first, then 12 once distrusted)",
         "ar1-eps01-d48": "sim-informed, 48 simulated designs first",
         "ar1-eps01-opt": "sim-informed, the simulator optimized first",
     }

@@ -56,14 +56,14 @@ SOURCES: dict[str, tuple[str, ...]] = {
 
 #: the settings checked (arms of sim_informed.py) and what a reader calls them
 SETTINGS = {
-    "ar1-eps01": "the default (12 simulated designs first)",
+    "ar1-eps01-d48-untrust": "the default (48 first, then 12 once they disagree)",
+    "ar1-eps01": "12 simulated designs first (the default before)",
     "ar1-eps01-d48": "48 simulated designs first",
     "ar1-eps01-trust": "12, then 48 once the first prototypes agree",
-    "ar1-eps01-d48-untrust": "48 first, then 12 once they disagree",
     "ar1-eps01-opt": "the simulator optimized first",
     "ar1-opt": "the simulator optimized first, warm flights to 0.1 %",
 }
-LAB, TRANSFER, DEFAULT = "local-penalization", "sim-transfer", "ar1-eps01"
+LAB, TRANSFER, DEFAULT = "local-penalization", "sim-transfer", "ar1-eps01-d48-untrust"
 #: "about one batch" at none: the first two prototypes and one batch of four
 ONE_BATCH = 6
 #: fewer seeds in common than this: a target is "not measured", not met or missed
@@ -214,8 +214,20 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="", help="also write the markdown table here")
     ap.add_argument("--json", default="", help="also write the checks as JSON here")
+    ap.add_argument(
+        "--figures",
+        default="",
+        help="also draw rig regret against prototypes built, lab-only, the default and "
+        "sim-only transfer over every pooled seed, one figure per level, into this folder "
+        "(sim_informed_regret.png at the default mismatch, sim_informed_regret_LEVEL.png)",
+    )
     a = ap.parse_args()
-    rows = [row for level in SOURCES for row in check(level, level_runs(level))]
+    runs = {level: level_runs(level) for level in SOURCES}
+    rows = [row for level in SOURCES for row in check(level, runs[level])]
+    if a.figures:
+        for level, level_rows in runs.items():
+            name = "sim_informed_regret" + ("" if level == "default" else f"_{level}") + ".png"
+            si.plot({"runs": level_rows}, Path(a.figures) / name, level, (LAB, DEFAULT, TRANSFER))
     text = render(rows)
     print(text)
     if a.out:

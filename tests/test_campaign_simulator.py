@@ -98,6 +98,7 @@ def test_the_table_round_trips_and_a_campaign_without_one_is_unchanged():
         "simulator.model",
         "simulator.plant",
         "simulator.settings.tau",
+        "simulator.untrusted_designs",
         "simulator.warm_epsilon",
         "simulator.warm_start",
     ]
@@ -433,19 +434,24 @@ def test_warm_epsilon_is_the_warm_flights_tolerance(tmp_path):
             CampaignSpec.from_toml(TOY + SIM + f"warm_epsilon = {bad}\n")
 
 
+def _store_as_before(db, key: str) -> None:
+    """Campaign ``c`` in ``db`` as a version before ``[simulator] key`` existed stored it."""
+    con = sqlite3.connect(db)
+    (config,) = con.execute("SELECT config FROM runs WHERE name = 'c'").fetchone()
+    config = json.loads(config)
+    del config["spec"]["simulator"][key]
+    con.execute("UPDATE runs SET config = ? WHERE name = 'c'", (json.dumps(config),))
+    con.commit()
+    con.close()
+
+
 def test_a_simulator_table_stored_before_warm_epsilon_keeps_the_spaces_tolerance(tmp_path):
     """A campaign stored before ``warm_epsilon`` defaulted to 1 % has no such key: loaded
     again, its warm flights keep the space's own tolerance; the same space file given again
     (now meaning 1 %) is refused by name, and ``warm_epsilon = false`` matches it."""
     db = tmp_path / "c.sqlite"
     Campaign.init("c", CampaignSpec.from_toml(TOY + SIM), db=db).close()
-    con = sqlite3.connect(db)
-    (config,) = con.execute("SELECT config FROM runs WHERE name = 'c'").fetchone()
-    config = json.loads(config)
-    del config["spec"]["simulator"]["warm_epsilon"]  # as the earlier version stored it
-    con.execute("UPDATE runs SET config = ? WHERE name = 'c'", (json.dumps(config),))
-    con.commit()
-    con.close()
+    _store_as_before(db, "warm_epsilon")
     with Campaign.load("c", db=db) as c:
         assert c.warm_epsilon is None
     with pytest.raises(InvalidInputError, match=r"simulator\.warm_epsilon"):
@@ -454,3 +460,24 @@ def test_a_simulator_table_stored_before_warm_epsilon_keeps_the_spaces_tolerance
         "c", CampaignSpec.from_toml(TOY + SIM + "warm_epsilon = false\n"), db=db
     ) as c:
         assert c.warm_epsilon is None
+
+
+def test_a_simulator_table_stored_before_untrusted_designs_keeps_every_design(tmp_path):
+    """A campaign stored before ``untrusted_designs`` defaulted to 12 (of more designs) has no
+    such key: loaded again it keeps every simulated design whatever the first prototypes say;
+    the same space file given again (now meaning 12) is refused by name, and
+    ``untrusted_designs = false`` matches it."""
+    table = TOY + '\n[simulator]\nplant = "toy"\ndesigns = 20\n'
+    db = tmp_path / "c.sqlite"
+    with Campaign.init("c", CampaignSpec.from_toml(table), db=db) as c:
+        assert c.spec.simulator.untrusted_designs == 12  # today's default for 20 designs
+    _store_as_before(db, "untrusted_designs")
+    with Campaign.load("c", db=db) as c:
+        assert c.spec.simulator.untrusted_designs is None
+        assert c.spec.simulator.designs == 20
+    with pytest.raises(InvalidInputError, match=r"simulator\.untrusted_designs"):
+        Campaign.init("c", CampaignSpec.from_toml(table), db=db)
+    with Campaign.init(
+        "c", CampaignSpec.from_toml(table + "untrusted_designs = false\n"), db=db
+    ) as c:
+        assert c.spec.simulator.untrusted_designs is None

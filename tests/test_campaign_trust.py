@@ -72,9 +72,10 @@ def test_the_keys_round_trip_and_a_table_without_them_is_unchanged():
     s = spec("trusted_designs = 10\n")
     table = s.simulator.to_mapping()
     assert (table["trusted_designs"], table["trust_tolerance"]) == (10, 0.5)
-    assert "untrusted_designs" not in table
+    assert table["untrusted_designs"] is False  # "auto" with trusted_designs: keep them all
     plain = CampaignSpec.from_toml(TOY + '\n[simulator]\nplant = "toy"\n').simulator.to_mapping()
-    assert not {"trusted_designs", "untrusted_designs", "trust_tolerance"} & set(plain)
+    assert not {"trusted_designs", "trust_tolerance"} & set(plain)
+    assert (plain["designs"], plain["untrusted_designs"]) == (48, 12)  # the defaults, written
 
 
 def test_agreeing_first_prototypes_add_the_trusted_designs_before_the_next_batch(tmp_path):

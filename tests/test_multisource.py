@@ -153,7 +153,9 @@ def test_nested_codesign_with_a_simulator_on_the_toy_plant():
     result = codesign.run()
     assert result.evaluations == 4 and result.iterations == 2
     sims = result.simulations
-    assert sims["designs"] == 12 and sims["flights"] == 4
+    assert sims["designs"] == 48 and sims["flights"] == 4  # SIMULATED_DESIGNS
+    # by default the first prototypes decide whether all 48 or the first 12 hold
+    assert isinstance(sims["trusted"], bool)
     assert len(sims["windows_per_flight"]) == 4
     names = {r.name for r in store.runs()}
     assert {"toy", "toy/simulator", "toy/simulator-flights"} <= names
@@ -230,7 +232,8 @@ def test_a_run_stored_before_a_simulator_setting_existed_resumes_at_its_default(
     store = Store.memory()
     stored = store.create_run("old", old)
     assert codesign().check_store(store, resume=True).id == stored
-    with pytest.raises(InvalidInputError, match=r"other settings \(strategy\.simulator\.phase\)"):
+    # optimizing first also keeps every design (untrusted_designs "auto" is then None)
+    with pytest.raises(InvalidInputError, match=r"other settings \(strategy\.simulator\.phase,"):
         codesign(phase="optimize").check_store(store, resume=True)
     # stored before warm_epsilon: its warm flights flew the settings' own tolerance, which is
     # not today's default, so only that resumes it
@@ -239,6 +242,21 @@ def test_a_run_stored_before_a_simulator_setting_existed_resumes_at_its_default(
     assert codesign("older", warm_epsilon=None).check_store(store, resume=True) is not None
     with pytest.raises(InvalidInputError, match=r"\(strategy\.simulator\.warm_epsilon\)"):
         codesign("older").check_store(store, resume=True)
+    # stored before untrusted_designs: it kept every simulated design, not today's 12 of 48
+    del old["strategy"]["simulator"]["untrusted_designs"]
+    store.create_run("oldest", old)
+    assert (
+        codesign("oldest", warm_epsilon=None, untrusted_designs=None).check_store(
+            store, resume=True
+        )
+        is not None
+    )
+    with pytest.raises(InvalidInputError, match=r"\(strategy\.simulator\.untrusted_designs\)"):
+        codesign("oldest", warm_epsilon=None).check_store(store, resume=True)
+    # "auto" is stored as what it stands for, so the same settings written out match
+    again = store.create_run("explicit", codesign("explicit").config())
+    same = codesign("explicit", designs=48, untrusted_designs=12)
+    assert same.check_store(store, resume=True).id == again
 
 
 def test_a_simulator_over_other_parameters_is_refused():

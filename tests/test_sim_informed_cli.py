@@ -38,6 +38,6 @@ def test_sim_informed_runs_on_bat_lab(tmp_path):
     sims = run["simulations"]
     # the prototypes are the run's experiments; every one had its simulated flight first
     assert sims["flights"] == run["experiments"] >= 2
-    assert sims["designs"] == 12 and sims["wall_time_s"] > 0
+    assert sims["designs"] == 48 and sims["wall_time_s"] > 0  # SIMULATED_DESIGNS
     assert len(sims["windows_per_flight"]) == run["experiments"]
     assert run["priced_cost_usd"] > 0

@@ -12,7 +12,9 @@ from hypothesis import strategies as st
 from codesign_bo import ConvergenceRule, NestedCoDesign
 from codesign_bo.errors import InvalidInputError
 from codesign_bo.nested.simulation import (
+    SIMULATED_DESIGNS,
     TRUST_TOLERANCE,
+    UNTRUSTED_DESIGNS,
     SimulatorSettings,
     simulated_designs,
     trusts_simulator,
@@ -170,10 +172,12 @@ def test_trusted_designs_is_checked_by_name():
     for bad in (True, 30.0, "48"):
         with pytest.raises(InvalidInputError, match=r"simulator\.trusted_designs"):
             SimulatorSettings(trusted_designs=bad)
+    with pytest.raises(InvalidInputError, match=r"above designs \(48\), got 48"):
+        SimulatorSettings(trusted_designs=48)  # designs is 48 by default
     with pytest.raises(InvalidInputError, match=r"needs phase='space-filling'"):
-        SimulatorSettings(phase="optimize", trusted_designs=48)
+        SimulatorSettings(phase="optimize", trusted_designs=96)
     with pytest.raises(InvalidInputError, match=r"simulator\.trusted_designs"):
-        get_strategy("sim-transfer", simulator=SimulatorSettings(trusted_designs=48))
+        get_strategy("sim-transfer", simulator=SimulatorSettings(trusted_designs=96))
     for bad in (12, 0, True, 4.0):
         with pytest.raises(InvalidInputError, match=r"simulator\.untrusted_designs"):
             SimulatorSettings(designs=12, untrusted_designs=bad)
@@ -213,3 +217,47 @@ def test_trust_is_every_first_prototype_within_the_tolerance(pairs, tol):
     # a gap scaled under the tolerance is always trusted
     scaled = [_proto("complete", sim * (1 + 0.99 * tol * (gap / 0.5)), sim) for sim, gap in pairs]
     assert trusts_simulator(scaled, tol) is True
+
+
+def test_the_default_is_48_designs_first_then_12_once_distrusted():
+    s = SimulatorSettings()
+    assert (s.designs, s.kept_untrusted) == (SIMULATED_DESIGNS, UNTRUSTED_DESIGNS) == (48, 12)
+    assert s.decides_trust and s.resolved()["untrusted_designs"] == 12
+    assert get_strategy("sim-informed").simulator.kept_untrusted == 12
+    # where there is nothing to drop, "auto" keeps every design; so does "off"
+    assert SimulatorSettings(designs=12).kept_untrusted is None
+    assert SimulatorSettings(phase="optimize").kept_untrusted is None
+    assert SimulatorSettings(designs=12, trusted_designs=48).kept_untrusted is None
+    assert SimulatorSettings(untrusted_designs=False).kept_untrusted is None
+    assert not SimulatorSettings(designs=12).decides_trust
+    # "auto" survives dataclasses.replace and get_strategy (no stale resolved value)
+    from dataclasses import replace
+
+    assert replace(s, designs=12).kept_untrusted is None
+    assert replace(s, designs=30).kept_untrusted == 12
+    transfer = get_strategy("sim-transfer", simulator=SimulatorSettings())
+    assert transfer.simulator.transfer and transfer.simulator.kept_untrusted is None
+    assert get_strategy("sim-transfer").simulator.kept_untrusted is None
+    with pytest.raises(
+        InvalidInputError, match=r"simulator\.untrusted_designs: must be None, 'auto'"
+    ):
+        SimulatorSettings(untrusted_designs="some")
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    designs=st.integers(1, 200),
+    phase=st.sampled_from(["space-filling", "optimize"]),
+    extra=st.one_of(st.none(), st.integers(1, 50)),
+)
+def test_auto_keeps_fewer_designs_than_simulated_and_only_where_they_can_be_dropped(
+    designs, phase, extra
+):
+    trusted = None if extra is None or phase == "optimize" else designs + extra
+    s = SimulatorSettings(designs=designs, phase=phase, trusted_designs=trusted)
+    kept = s.kept_untrusted
+    dense = phase == "space-filling" and trusted is None and designs > UNTRUSTED_DESIGNS
+    assert kept == (UNTRUSTED_DESIGNS if dense else None)
+    assert kept is None or 1 <= kept < designs
+    # written out, the resolved value is the same settings and passes the same checks
+    assert SimulatorSettings(**s.resolved()).kept_untrusted == kept

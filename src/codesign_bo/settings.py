@@ -580,7 +580,8 @@ def upgrade_mapping(data: Mapping[str, Any]) -> dict[str, Any]:
     economics' ``t_exp_s`` could disagree with ``windows.experiment_s`` (it priced nothing the
     loop did); the windows' length is kept.  A ``[simulator]`` table stored before its
     ``warm_epsilon`` defaulted to 1 % has no such key: its warm flights keep the space's own
-    tolerance (:data:`~codesign_bo.nested.simulation.SIMULATOR_KEYS_ADDED`)."""
+    tolerance; one stored before ``untrusted_designs`` defaulted to 12 keeps every simulated
+    design (:data:`~codesign_bo.nested.simulation.SIMULATOR_KEYS_ADDED`)."""
     from .nested.simulation import SIMULATOR_KEYS_ADDED
 
     out = dict(data)

@@ -372,7 +372,7 @@ class Campaign:
     ) -> dict[str, Any]:
         """Simulated evaluations into the campaign file (``campaign simulate``): up to
         ``designs`` simulated space-filling designs in all (default: the ``[simulator]``
-        table's ``designs``, 12) and a simulated flight of each pending prototype (for the
+        table's ``designs``, 48; 12 without a table) and a simulated flight of each pending prototype (for the
         warm start), on ``executor`` or a pool of ``workers`` processes (default: in this
         process).  Each result is committed as it arrives; run again after an interruption
         to finish.  See :func:`~codesign_bo.campaign.simulator.run_simulations`.
@@ -382,6 +382,8 @@ class Campaign:
 
         plant = self.require_simulator()
         if designs is None:
+            # without a [simulator] table (a simulator given in Python) as before: 12, every
+            # one kept, warm flights at the space's own tolerance; a table has the defaults
             designs = 12 if self.spec.simulator is None else self.spec.simulator.designs
         if isinstance(designs, bool) or not isinstance(designs, int) or designs < 0:
             raise InvalidInputError("designs", f"must be an integer >= 0, got {designs!r}")

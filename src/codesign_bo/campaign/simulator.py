@@ -10,15 +10,17 @@ A lab's calibrated simulator is a cheap second source of ``J`` (strategy ``sim-i
     plant = "bat"               # a plant known to the project: bat, spring-mass or toy;
                                 # or your own class, "module:Class" (importable); or no
                                 # plant key: the simulator is given in Python (simulator=)
-    designs = 12                # simulated designs of `campaign simulate` (default 12)
+    designs = 48                # simulated designs of `campaign simulate` (default 48)
     model = "ar1"               # the multi-source model: ar1 (default) or prior-mean
     warm_start = true           # each rig flight starts from a simulated flight (default)
     convergence_n = 1           # Eq. 24's n on the rig with simulated data (default 1; 2: the paper's)
     warm_epsilon = 0.01         # a warm-started flight's relative inner tolerance (default 0.01;
                                 # false: the space's own inner tolerance)
-    trusted_designs = 48        # optional: once the first prototypes agree with their
-                                # simulated flights, simulate up to 48 designs before the next batch
-    # untrusted_designs = 6     # or the reverse: once they disagree, keep only the first 6
+    untrusted_designs = 12      # once the first prototypes disagree with their simulated
+                                # flights, keep only the first 12 designs (default: 12 where
+                                # designs is above 12; false: keep them all)
+    # trusted_designs = 96      # or the reverse: once they agree, simulate up to 96 designs
+                                # before the next batch (then untrusted_designs defaults to false)
     trust_tolerance = 0.08      # "agree": each within 8 % of its simulated flight (default)
     [simulator.settings]        # the plant's own settings (keyword arguments)
     theta_sp_start = 10.0
@@ -35,7 +37,8 @@ status, export and report, never priced (Eq. 46 to 50) and never counted as prot
 :mod:`codesign_bo.bo.multisource`, on whose rig posterior the batch is penalized), and
 ``tune`` starts each flight at the simulator's best setting for that design, the simulated
 ``J(theta)`` as the inner GP's prior (:meth:`~codesign_bo.nested.inner.OnlineTuner.warm_started`).
-With ``trusted_designs`` or ``untrusted_designs`` (at most one), the first prototypes decide
+With ``untrusted_designs`` (by default 12 of 48) or ``trusted_designs`` (at most one), the
+first prototypes decide
 how much the simulator surface holds (:func:`simulator_trust`, as
 ``SimulatorSettings.trusted_designs`` decides in a co-design run): once they have all been
 flown and before the next batch, ``suggest`` compares each one's rig cost with its simulated
@@ -49,8 +52,8 @@ prototypes without a move of the best by the tolerance (default 1, as the strate
 data a campaign is exactly as before.
 
 >>> spec = SimulatorSpec.from_value({"plant": "toy", "settings": {"tau": 1.0}}, "simulator", None)
->>> spec.designs, spec.model, spec.build().tau
-(12, 'ar1', 1.0)
+>>> spec.designs, spec.untrusted_designs, spec.model, spec.build().tau
+(48, 12, 'ar1', 1.0)
 >>> SimulatorSpec.from_value({"plant": "cfd"}, "simulator", None)
 Traceback (most recent call last):
 ...
@@ -69,7 +72,7 @@ it can still read the campaign (``status``, ``export``, ``report``):
 Without a ``plant`` key the table only configures a simulator given in Python
 (``Campaign.init(..., simulator=plant)`` and ``Campaign.load(..., simulator=plant)``):
 
->>> SimulatorSpec.from_value({"trusted_designs": 48}, "simulator", None).build()
+>>> SimulatorSpec.from_value({"trusted_designs": 96}, "simulator", None).build()
 Traceback (most recent call last):
 ...
 codesign_bo.errors.InvalidInputError: simulator.plant: the [simulator] table names no plant, so the simulator is given in Python: pass simulator=plant to Campaign.init or Campaign.load (or name one in the table: bat, spring-mass, toy, or "module:Class")
@@ -93,7 +96,9 @@ from typing import TYPE_CHECKING, Any
 from ..errors import InvalidInputError
 from ..nested.simulation import (
     RIG_CONVERGENCE_N,
+    SIMULATED_DESIGNS,
     TRUST_TOLERANCE,
+    UNTRUSTED_DESIGNS,
     WARM_EPSILON,
     SimulatorBooks,
     check_simulator,
@@ -229,13 +234,13 @@ class SimulatorSpec:
 
     plant: str | None
     settings: tuple[tuple[str, Any], ...] = ()
-    designs: int = 12
+    designs: int = SIMULATED_DESIGNS
     model: str = "ar1"
     warm_start: bool = True
     convergence_n: int = RIG_CONVERGENCE_N
     warm_epsilon: float | None = WARM_EPSILON
     trusted_designs: int | None = None
-    untrusted_designs: int | None = None
+    untrusted_designs: int | None = UNTRUSTED_DESIGNS  # resolved (no "auto" here)
     trust_tolerance: float = TRUST_TOLERANCE
 
     @property
@@ -264,7 +269,7 @@ class SimulatorSpec:
         settings = value.get("settings", {})
         if not isinstance(settings, Mapping):
             raise InvalidInputError(f"{name}.settings", f"must be a table, got {settings!r}")
-        designs = value.get("designs", 12)
+        designs = value.get("designs", SIMULATED_DESIGNS)
         if isinstance(designs, bool) or not isinstance(designs, int) or designs < 1:
             raise InvalidInputError(f"{name}.designs", f"must be an integer >= 1, got {designs!r}")
         if designs > MAX_SIMULATED_DESIGNS:
@@ -329,10 +334,13 @@ class SimulatorSpec:
         # always written: a table stored before the key flew the space's tolerance
         # (settings.upgrade_mapping reads its absence as false)
         out["warm_epsilon"] = False if self.warm_epsilon is None else self.warm_epsilon
-        if self.trusted_designs is not None:  # only when set: a table without them as before
+        if self.trusted_designs is not None:  # only when set: a table without it as before
             out["trusted_designs"] = self.trusted_designs
-        if self.untrusted_designs is not None:
-            out["untrusted_designs"] = self.untrusted_designs
+        # always written: a table stored before its "auto" default kept every design
+        # (settings.upgrade_mapping reads its absence as false)
+        out["untrusted_designs"] = (
+            False if self.untrusted_designs is None else self.untrusted_designs
+        )
         if self.trust_tolerance != TRUST_TOLERANCE:
             out["trust_tolerance"] = self.trust_tolerance
         return out
@@ -366,7 +374,7 @@ def _trust_keys(
 
     trust = (
         value.get("trusted_designs"),
-        value.get("untrusted_designs"),
+        value.get("untrusted_designs", "auto"),
         value.get("trust_tolerance", TRUST_TOLERANCE),
     )
     try:
@@ -379,7 +387,7 @@ def _trust_keys(
     except InvalidInputError as exc:
         key = exc.field.rpartition(".")[2]
         raise InvalidInputError(f"{name}.{key}", exc.problem) from None
-    return checked.trusted_designs, checked.untrusted_designs, checked.trust_tolerance
+    return checked.trusted_designs, checked.kept_untrusted, checked.trust_tolerance
 
 
 def describe(plant: Any) -> dict[str, Any]:

@@ -396,7 +396,7 @@ def simulate(
         None,
         "--designs",
         parser=strict_int,
-        help="Simulated designs in all (default: the space file's simulator.designs, 12).",
+        help="Simulated designs in all (default: the space file's simulator.designs, 48).",
     ),
     workers: int = typer.Option(
         None, "--workers", parser=strict_int, help="Worker processes (default: this one)."

@@ -589,7 +589,7 @@ class NestedCoDesign:
             sim = self.strategy.simulator
             if sim.trusted_designs is not None:
                 simulations["trusted"] = self._sim.trusted()
-            elif sim.untrusted_designs is not None:
+            elif sim.kept_untrusted is not None:
                 simulations["trusted"] = self._trust(store, run_id, None) is None
         return CoDesignResult(
             run_name=self.run_name,
@@ -657,10 +657,10 @@ class NestedCoDesign:
         first = min((e.iteration for e in evals), default=None)
         if first is None:
             return None  # nothing flown yet
-        if sim.untrusted_designs is not None:
+        if sim.kept_untrusted is not None:
             prototypes = [e for e in evals if e.iteration == first]
             trusted = trusts_simulator(prototypes, sim.trust_tolerance)
-            return None if trusted else sim.untrusted_designs
+            return None if trusted else sim.kept_untrusted
         if not books.trusted():
             if any(e.iteration != first for e in evals):
                 return None  # decided (not trusted) before the next batch

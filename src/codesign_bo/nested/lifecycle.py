@@ -110,7 +110,7 @@ def check_stored_run(store: Store, run_name: str, config: Mapping[str, Any], res
             from .simulation import SIMULATOR_KEYS_ADDED, SimulatorSettings
 
             simulator = (
-                asdict(SimulatorSettings()) | SIMULATOR_KEYS_ADDED | dict(strategy["simulator"])
+                SimulatorSettings().resolved() | SIMULATOR_KEYS_ADDED | dict(strategy["simulator"])
             )
             stored["strategy"] = dict(strategy) | {"simulator": simulator}
         if stored != dict(config):

@@ -43,8 +43,10 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = [
     "RIG_CONVERGENCE_N",
     "SIMULATED_PHASES",
+    "SIMULATED_DESIGNS",
     "SIMULATOR_KEYS_ADDED",
     "TRUST_TOLERANCE",
+    "UNTRUSTED_DESIGNS",
     "WARM_EPSILON",
     "SimulatorSettings",
     "check_simulator",
@@ -68,9 +70,10 @@ SIMULATED_PHASES = ("space-filling", "optimize")
 
 #: The relative Eq. 24 tolerance of a warm-started rig flight's inner loop
 #: (``SimulatorSettings.warm_epsilon`` and a campaign's ``[simulator] warm_epsilon`` default to
-#: it).  On ``bat-lab`` at the default mismatch (50 seeds, ``docs/sim-informed.md``) it flew
-#: 8.0 windows per warm rig flight against 15.9 at the study's 0.1 %, for a regret lower than
-#: the study tolerance's in 29 of 50 seeds (not decided) and lower than lab-only's in 36 of 50.
+#: it).  On ``bat-lab`` at the default mismatch (50 seeds of 12 designs first,
+#: ``docs/sim-informed.md``) it flew 8.0 windows per warm rig flight against 15.9 at the
+#: study's 0.1 %, for a regret lower than the study tolerance's in 29 of 50 seeds (not
+#: decided) and lower than lab-only's in 36 of 50.
 WARM_EPSILON = 0.01
 
 #: The relative gap between a first prototype's rig cost and its simulated flight's under
@@ -79,10 +82,24 @@ WARM_EPSILON = 0.01
 #: 0.090 and more at the default, 0.118 and more at ``large``; ``docs/sim-informed.md``).
 TRUST_TOLERANCE = 0.08
 
+#: The space-filling designs simulated before the first prototype
+#: (``SimulatorSettings.designs`` and a campaign's ``[simulator] designs`` default to it).
+SIMULATED_DESIGNS = 48
+
+#: How many of the designs simulated first the simulator surface keeps once the first
+#: prototypes disagree with their simulated flights (``SimulatorSettings.untrusted_designs``,
+#: ``"auto"``: this many where more were simulated first).  On ``bat-lab``
+#: (``docs/sim-informed.md``) 48 first, then 12 once distrusted, had a lower regret than 12
+#: designs first (the default before) in 105 of 165 seeds at mismatch ``none`` (higher in 55,
+#: p = 9.5e-5), 24 / 24 of 50 at the default mismatch and 24 / 35 of 60 at ``large`` (p = 0.19,
+#: with 6 recommendations that do not fly against 1).
+UNTRUSTED_DESIGNS = 12
+
 #: What a run stored before a simulator setting's key existed flew, where that is not the
-#: setting's default today: warm flights at the settings' own tolerance (a resumed run is
-#: checked against it; a campaign's table, by ``settings.upgrade_mapping``).
-SIMULATOR_KEYS_ADDED: dict[str, Any] = {"warm_epsilon": None}
+#: setting's default today: warm flights at the settings' own tolerance, all the simulated
+#: designs kept whatever the first prototypes say (a resumed run is checked against it; a
+#: campaign's table, by ``settings.upgrade_mapping``).
+SIMULATOR_KEYS_ADDED: dict[str, Any] = {"warm_epsilon": None, "untrusted_designs": None}
 
 
 def check_warm_epsilon(value: Any, field: str) -> float | None:
@@ -128,7 +145,8 @@ def rig_convergence(rule: ConvergenceRule, n: int | None) -> ConvergenceRule:
 class SimulatorSettings:
     """How a strategy uses the simulator.
 
-    ``designs``: simulated plant designs before the first prototype (``sim-informed``);
+    ``designs``: simulated plant designs before the first prototype (``sim-informed``; the
+    default :data:`SIMULATED_DESIGNS`, 48);
     ``model``: the multi-source model (``"ar1"``, the default, or ``"prior-mean"``);
     ``warm_start``: warm-start each rig flight from a simulated flight of the same design;
     ``transfer``: ``sim-transfer`` (the simulator's own optimum, one prototype);
@@ -137,7 +155,8 @@ class SimulatorSettings:
     moved the best by the tolerance (its standard error under it as well, noise-aware): the
     first batch already starts at the simulator's optimum, not at space-filling designs.  On
     ``bat-lab`` (``docs/sim-informed.md``) n = 1 built 0.45 of lab-only's prototypes (median, 50
-    seeds) at a lower regret (lower in 36 of 50 seeds, p = 0.0026); n = 2 (measured with an
+    seeds) at a lower regret (lower in 33 of 50 seeds, p = 0.033; with 12 designs first 36 of
+    50, p = 0.0026); n = 2 (measured with an
     earlier warm start) built 1.8 times n = 1's for a regret lower in the direction of every
     mismatch level, none decided.  ``best_on``: the posterior the
     recommended prototype (and Eq. 24's estimate) is taken on, ``"rig"`` (the default: a GP
@@ -160,9 +179,12 @@ class SimulatorSettings:
     ``untrusted_designs``: the reverse: when the first prototypes do not agree so (one did not
     fly, or one's gap is above ``trust_tolerance``), the simulator surface keeps only the first
     ``untrusted_designs`` of the ``designs`` from then on (the simulated flights of the
-    prototypes stay); ``None``, the default: all of them.  With ``designs=48`` the first
-    prototypes are chosen on the dense surface, which pays where the model is right, and a
-    rig that disagrees falls back to the sparse one.  At most one of ``trusted_designs`` and
+    prototypes stay); ``None`` (or ``False``): all of them.  The default ``"auto"`` is
+    :data:`UNTRUSTED_DESIGNS` (12) where more space-filling designs are simulated first and
+    ``trusted_designs`` is not given, else ``None`` (:attr:`kept_untrusted` resolves it).  So
+    by default the first prototypes are chosen on the dense surface of 48 designs, which pays
+    where the model is right, and a rig that disagrees falls back to the sparse one (measured
+    on ``bat-lab``: :data:`UNTRUSTED_DESIGNS`).  At most one of ``trusted_designs`` and
     ``untrusted_designs``.
     ``warm_epsilon``: the relative tolerance of Eq. 24 in a warm-started rig flight's inner
     loop (the default :data:`WARM_EPSILON`, 1 %; ``None``: the settings' own, 0.1 % in the
@@ -172,7 +194,7 @@ class SimulatorSettings:
     flew 44 % of the study's cold windows and chose a setting of lower true cost in 12 of 16.
     """
 
-    designs: int = 12
+    designs: int = SIMULATED_DESIGNS
     model: str = "ar1"
     warm_start: bool = True
     transfer: bool = False
@@ -181,7 +203,7 @@ class SimulatorSettings:
     phase: str = "space-filling"
     warm_epsilon: float | None = WARM_EPSILON
     trusted_designs: int | None = None
-    untrusted_designs: int | None = None
+    untrusted_designs: int | str | None = "auto"
     trust_tolerance: float = TRUST_TOLERANCE
 
     def __post_init__(self) -> None:
@@ -228,13 +250,15 @@ class SimulatorSettings:
                     "simulator.trusted_designs",
                     "adds space-filling designs: it needs phase='space-filling' and no transfer",
                 )
+        if self.untrusted_designs is False:  # a space file's "off"
+            object.__setattr__(self, "untrusted_designs", None)
         u = self.untrusted_designs
-        if u is not None:
+        if u != "auto" and u is not None:
             if isinstance(u, bool) or not isinstance(u, int) or not 1 <= u < self.designs:
                 raise InvalidInputError(
                     "simulator.untrusted_designs",
-                    f"must be None or an integer from 1 to below designs ({self.designs}), "
-                    f"got {u!r}",
+                    f"must be None, 'auto' or an integer from 1 to below designs "
+                    f"({self.designs}), got {u!r}",
                 )
             if self.optimizes_first:
                 raise InvalidInputError(
@@ -264,10 +288,35 @@ class SimulatorSettings:
         return self.transfer or self.phase == "optimize"
 
     @property
+    def kept_untrusted(self) -> int | None:
+        """``untrusted_designs`` resolved: how many designs simulated first the simulator
+        surface keeps once the first prototypes disagree (None: all of them).
+
+        >>> SimulatorSettings().kept_untrusted, SimulatorSettings(designs=12).kept_untrusted
+        (12, None)
+        """
+        u = self.untrusted_designs
+        if u != "auto":
+            return u  # type: ignore[return-value]  # an int or None, checked
+        dense = (
+            not self.optimizes_first
+            and self.trusted_designs is None
+            and self.designs > UNTRUSTED_DESIGNS
+        )
+        return UNTRUSTED_DESIGNS if dense else None
+
+    def resolved(self) -> dict[str, Any]:
+        """The settings as plain data with ``untrusted_designs`` resolved (what a stored run
+        is compared on: ``"auto"`` and the value it stands for are the same settings)."""
+        from dataclasses import asdict
+
+        return asdict(self) | {"untrusted_designs": self.kept_untrusted}
+
+    @property
     def decides_trust(self) -> bool:
         """Whether the first prototypes decide how far the simulator is trusted
         (``trusted_designs`` or ``untrusted_designs`` set)."""
-        return self.trusted_designs is not None or self.untrusted_designs is not None
+        return self.trusted_designs is not None or self.kept_untrusted is not None
 
 
 def check_simulator(

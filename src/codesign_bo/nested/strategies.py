@@ -92,6 +92,8 @@ class Strategy:
         out = asdict(self)
         if out["simulator"] is None:  # lab-only strategies' configs stay as they were
             del out["simulator"]
+        else:  # stored as what it does: untrusted_designs "auto" resolved
+            out["simulator"] = self.simulator.resolved()
         if not self.doe:
             del out["doe"]
         else:
@@ -183,8 +185,12 @@ _STRATEGIES = {
         "local-penalization",
         "bo",
         # its one prototype's warm start as measured (docs/sim-informed.md); that one rig
-        # flight is all it has, so it is tuned to the study's own inner tolerance
-        simulator=SimulatorSettings(model="prior-mean", transfer=True, warm_epsilon=None),
+        # flight is all it has, so it is tuned to the study's own inner tolerance.  It runs
+        # the paper's loop in the simulator, so ``designs`` is unused: 12 as its runs were
+        # stored before the default became 48 (a stored run resumes on equal settings)
+        simulator=SimulatorSettings(
+            designs=12, model="prior-mean", transfer=True, warm_epsilon=None
+        ),
     ),
 }
 
