@@ -75,13 +75,19 @@ def test_releasing_deletes_the_file_yet_never_lets_two_hold_it(tmp_path):
 
     inside, most, taken = [0], [0], [0]
     guard = threading.Lock()
+    # each thread keeps trying until it has held the lock 10 times, however the threads are
+    # scheduled (a loaded machine makes fewer attempts succeed); the deadline only stops a
+    # lock that could never be taken from hanging the suite
+    deadline = time.monotonic() + 120
 
     def worker() -> None:
-        for _ in range(300):
+        held = 0
+        while held < 10 and time.monotonic() < deadline:
             try:
                 lock = OutputLock.store_run(tmp_path / "s.sqlite", "r", command="t").acquire()
             except LockedError:
                 continue
+            held += 1
             with guard:
                 inside[0] += 1
                 most[0] = max(most[0], inside[0])
@@ -96,7 +102,7 @@ def test_releasing_deletes_the_file_yet_never_lets_two_hold_it(tmp_path):
         t.start()
     for t in threads:
         t.join()
-    assert most[0] == 1 and taken[0] >= 50
+    assert most[0] == 1 and taken[0] == 60
     assert list(tmp_path.iterdir()) == []
 
 

@@ -23,12 +23,13 @@ test's run).
     python examples/campaign/simulated_lab.py --plant bat-lab --db /tmp/lab.sqlite --name lab
 
 With ``--simulator`` as well, the campaign has the BAT model as its simulator (a
-``[simulator]`` table added to the space file): ``campaign simulate`` tunes 12 simulated
-designs before the first prototype and simulates each batch's flights after each ``suggest``,
-so that every ``tune`` starts warm.  ``--trusted-designs 48`` adds ``trusted_designs = 48``
-to that table (``suggest`` then simulates up to 48 designs once the first prototypes agree
-with their simulated flights); ``--mismatch none`` flies a channel that is the model but for
-its noise and build error.
+``[simulator]`` table added to the space file, with its defaults): ``campaign simulate``
+tunes 48 simulated designs before the first prototype (only the first 12 count once the first
+prototypes disagree with their simulated flights) and simulates each batch's flights after
+each ``suggest``, so that every ``tune`` starts warm.  ``--trusted-designs 48`` instead adds
+``designs = 12`` and ``trusted_designs = 48`` to that table (``suggest`` then simulates up to
+48 designs once the first prototypes agree with their simulated flights); ``--mismatch none``
+flies a channel that is the model but for its noise and build error.
 
     python examples/campaign/simulated_lab.py --plant bat-lab --simulator --mismatch none \\
         --trusted-designs 48 --db /tmp/trust.sqlite --name lab
@@ -132,9 +133,9 @@ def bat_lab(args: argparse.Namespace) -> dict:
     if args.quick:
         space = _quick_space(space, Path(args.db).with_suffix(".space.toml"))
     if args.simulator:  # the BAT model beside the channel: the [simulator] table
-        text = space.read_text() + '\n[simulator]\nplant = "bat"\ndesigns = 12\n'
-        if args.trusted_designs:  # more simulated designs once the first prototypes agree
-            text += f"trusted_designs = {args.trusted_designs}\n"
+        text = space.read_text() + '\n[simulator]\nplant = "bat"\n'
+        if args.trusted_designs:  # 12 first, more once the first prototypes agree
+            text += f"designs = 12\ntrusted_designs = {args.trusted_designs}\n"
         space = Path(args.db).with_suffix(".sim-space.toml")
         space.write_text(text)
     init = ["campaign", "init", args.name, "--space", str(space), "--db", args.db]
@@ -172,7 +173,7 @@ def bat_lab(args: argparse.Namespace) -> dict:
         return done
 
     if args.simulator:
-        cli(*simulate)  # 12 designs tuned in the simulator, before the first prototype
+        cli(*simulate)  # the table's designs tuned in the simulator, before the first prototype
     while True:
         batch.unlink(missing_ok=True)
         cli("campaign", "suggest", args.name, "--db", args.db, "--out", str(batch))
