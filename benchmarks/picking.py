@@ -66,6 +66,10 @@ RULES = (
     ("gp-scaled-se", "prototypes' GP, the flights' standard errors times a fitted factor"),
     ("gp-extra-noise", "prototypes' GP, the flights' standard errors plus a fitted noise"),
     ("ms-scaled-se", "multi-source posterior, the flights' standard errors times a fitted factor"),
+    (
+        "sim-flight-trusted",
+        "once the first prototypes agree with the simulator, the lowest simulated flight",
+    ),
     ("best-as-built", "the best prototype as built (oracle of the flights: endless re-flights)"),
     ("best-built", "the best prototype built (oracle)"),
 )
@@ -181,6 +185,8 @@ def pick(run: dict[str, Any], rule: str) -> tuple[dict[str, Any], float | None]:
     if rule == "run-sim-setting":
         p, _ = pick(run, "run")
         return p, p["truth_sim_control"]
+    if rule == "sim-flight-trusted":
+        return _pick_by_simulated_flight(run, done)
     failed = [p for p in protos if p["state"] == "failed"]
     costs = [p["cost"] for p in done] + [max(p["cost"] for p in done)] * len(failed)
     X = _unit([p["design"] for p in done + failed])
@@ -229,6 +235,31 @@ def pick(run: dict[str, Any], rule: str) -> tuple[dict[str, Any], float | None]:
             with torch.no_grad():
                 mean = model.marginals(X[: len(done)])[0].reshape(-1)
     p = done[int(mean.argmax())]
+    return p, p["truth"]
+
+
+def _pick_by_simulated_flight(
+    run: dict[str, Any], done: list[dict[str, Any]]
+) -> tuple[dict[str, Any], float | None]:
+    """Where the first iteration's prototypes (the first two) each flew within
+    ``TRUST_TOLERANCE`` of their simulated flights, the prototype whose simulated flight (as
+    built: noise-free) is the lowest; elsewhere the run's own pick."""
+    from codesign_bo.nested.simulation import TRUST_TOLERANCE
+
+    protos = run["prototypes"]
+    flights = run["simulated"][-len(protos) :]  # one simulated flight per prototype, in order
+
+    def agrees(p: dict[str, Any], f: dict[str, Any]) -> bool:
+        ok = p["state"] == "complete" and f["state"] == "complete" and p["cost"] is not None
+        return ok and abs(p["cost"] - f["cost"]) <= TRUST_TOLERANCE * abs(f["cost"])
+
+    pairs = list(zip(protos, flights, strict=True))
+    if len(pairs) < 2 or not all(agrees(p, f) for p, f in pairs[:2]):
+        return pick(run, "run")
+    flown = [(f["cost"], p) for p, f in pairs if p in done and f["state"] == "complete"]
+    if not flown:
+        return pick(run, "run")
+    p = min(flown, key=lambda c: c[0])[1]
     return p, p["truth"]
 
 
