@@ -25,7 +25,7 @@ from ..execution import make_executor
 from ..settings import differences, upgrade_config
 from ..store import Store
 from .problems import load_problem
-from .tasks import Task, run_task
+from .tasks import Task, run_task, task_strategy
 
 __all__ = [
     "STORE_NAME",
@@ -171,11 +171,8 @@ def run_benchmark(
 
 
 def strategy_config(name: str, problem: Any) -> dict[str, Any]:
-    """The settings the strategy ``name`` runs with on ``problem`` (what a task records), as
-    :func:`~.tasks.run_task` builds it."""
-    from ..nested.strategies import get_strategy
-
-    return get_strategy(name, extremum_seeking=problem.extremum_seeking).config()
+    """The settings the strategy ``name`` runs with on ``problem`` (what a task records)."""
+    return task_strategy({"strategy": name}, problem).config()
 
 
 def check_settings(

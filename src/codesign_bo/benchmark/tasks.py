@@ -20,7 +20,7 @@ from .. import economics
 from ..errors import InvalidInputError
 from .problems import load_problem
 
-__all__ = ["Task", "metrics_of", "recommendation_of", "run_task"]
+__all__ = ["Task", "metrics_of", "recommendation_of", "run_task", "task_strategy"]
 
 
 @dataclass(frozen=True, order=True)
@@ -39,6 +39,16 @@ class Task:
         return {"strategy": self.strategy, "batch_size": self.batch_size, "seed": self.seed}
 
 
+def task_strategy(task: Mapping[str, Any], problem: Any) -> Any:
+    """The strategy a task runs on ``problem`` (what :func:`run_task` flies and the store
+    records of each task)."""
+    from ..nested.strategies import get_strategy
+
+    return get_strategy(
+        task["strategy"], extremum_seeking=problem.extremum_seeking, doe=task.get("doe")
+    )
+
+
 def run_task(task: Mapping[str, Any], plant: str, quick: bool) -> dict[str, Any]:
     """Worker task: run one strategy to its stopping rule; returns its metrics (never raises)."""
     t0 = time.perf_counter()
@@ -46,12 +56,9 @@ def run_task(task: Mapping[str, Any], plant: str, quick: bool) -> dict[str, Any]
     warnings.filterwarnings("ignore", category=RuntimeWarning, module="botorch")
     try:
         from ..nested.codesign import Callbacks, NestedCoDesign
-        from ..nested.strategies import get_strategy
 
         problem = load_problem(plant, quick=quick)
-        strategy = get_strategy(
-            task["strategy"], extremum_seeking=problem.extremum_seeking, doe=task.get("doe")
-        )
+        strategy = task_strategy(task, problem)
         simulator = problem.simulator() if strategy.simulator is not None else None
         if strategy.simulator is not None and simulator is None:
             raise InvalidInputError(
