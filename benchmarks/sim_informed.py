@@ -47,7 +47,9 @@ from typing import Any
 #: rig flights to 1 %); ``ar1-eps01-d48`` also simulates 48 designs first,
 #: ``ar1-eps01-d48-untrust`` is the default (48 first, then 12 once the first prototypes
 #: disagree), ``ar1-eps01-opt`` also optimizes the simulator first, ``ar1-eps01-n2`` stops by
-#: the paper's n = 2.  Every arm keeps all its simulated designs unless it says otherwise.
+#: the paper's n = 2, ``ar1-eps01-d48-untrust-opt`` is the default with the simulator's own
+#: optimum searched once the first prototypes agree (``trusted_optimum``, 64 windows).  Every
+#: arm keeps all its simulated designs unless it says otherwise, and searches no optimum.
 ARMS: dict[str, tuple[str, dict[str, Any] | None]] = {
     "ar1": ("sim-informed", {"model": "ar1", "convergence_n": 1}),
     "ar1-ms-best": (
@@ -76,6 +78,17 @@ ARMS: dict[str, tuple[str, dict[str, Any] | None]] = {
             "warm_epsilon": 0.01,
             "designs": 48,
             "untrusted_designs": 12,
+        },
+    ),
+    "ar1-eps01-d48-untrust-opt": (
+        "sim-informed",
+        {
+            "model": "ar1",
+            "convergence_n": 1,
+            "warm_epsilon": 0.01,
+            "designs": 48,
+            "untrusted_designs": 12,
+            "trusted_optimum": 64,
         },
     ),
     "ar1-n2": ("sim-informed", {"model": "ar1", "convergence_n": None}),
@@ -140,7 +153,12 @@ def arm_codesign(
     name, changes = ARMS[arm]
     sim = None
     if changes is not None:  # an arm's warm flights: the study's, unless it says otherwise
-        base = {"designs": designs, "warm_epsilon": None, "untrusted_designs": None}
+        base = {
+            "designs": designs,
+            "warm_epsilon": None,
+            "untrusted_designs": None,
+            "trusted_optimum": None,
+        }
         sim = SimulatorSettings(**(base | changes))
     codesign = NestedCoDesign(
         problem.plant(),

@@ -282,6 +282,11 @@ class BatchBayesianOptimizer(OuterBooks):
         26 seeds, fewer in 1) for no lower regret (lower in 5, higher in 7), and recommended
         designs that do not fly on the rig's truth in 3 against 1: the simulator's optimism
         next to the moved stability ridge (``docs/sim-informed.md``).
+    lead:
+        With ``simulated`` rows, once costs are told: a design each batch starts with (the
+        others penalized around it) until it is taken, exactly as given (the co-design loop's
+        simulator optimum once the rig agrees with the simulator,
+        ``SimulatorSettings.trusted_optimum``).
     torch_threads:
         Intra-op threads torch (and NumPy's and SciPy's BLAS) may use while a batch is chosen.
         The GP systems here are tiny, so threads only add synchronization; on a loaded 2-core
@@ -334,6 +339,7 @@ class BatchBayesianOptimizer(OuterBooks):
         simulated: Sequence[Mapping[str, Any]] | None = None,
         source_model: str = "ar1",
         best_on: str = "rig",
+        lead: Mapping[str, float] | None = None,
     ) -> None:
         if not isinstance(space, Space):
             raise InvalidInputError("space", f"expected a Space, got {type(space).__name__}")
@@ -396,6 +402,7 @@ class BatchBayesianOptimizer(OuterBooks):
             )
         self.best_on = best_on
         self.simulated = self._check_simulated(simulated)
+        self.lead = None if lead is None else self.space.validate(lead, field="lead")
         self._exact_first: dict[str, float] | None = None
         self._evals: list[Evaluation] = []
         self._batches: list[BatchDiagnostics] = []
@@ -499,6 +506,7 @@ class BatchBayesianOptimizer(OuterBooks):
 
     def _ask(self, n: int | None, extra: list[dict[str, float]]) -> list[dict[str, float]]:
         t0 = time.perf_counter()
+        self._exact_first = None
         iteration = self.iteration
         seed = _seed_for(self.seed, iteration)
         complete = [e for e in self._evals if e.state == EvaluationState.COMPLETE]
@@ -518,8 +526,8 @@ class BatchBayesianOptimizer(OuterBooks):
             X_new, record = self._chosen_batch(int(n), complete, extra, seed, iteration)
             kind = record.kind
         designs = [self.space.from_unit(x.numpy()) for x in X_new]
-        if kind == "simulated" and self._exact_first is not None:
-            designs[0] = dict(self._exact_first)  # the simulated design itself, not rounded
+        if self._exact_first is not None:
+            designs[0] = dict(self._exact_first)  # the given design itself, not rounded
         record.designs = [dict(d) for d in designs]
         record.wall_time_s = time.perf_counter() - t0
         record.n_observations = len(complete)
@@ -796,15 +804,18 @@ class BatchBayesianOptimizer(OuterBooks):
             )
             taken = self._taken(extra)
             first: list[torch.Tensor] = []
-            self._exact_first = None
-            if not complete:
+            if not complete:  # the best simulated design leads
                 i0 = int(Rs.argmax())
-                x0 = Xs[i0]
-                if _batch.is_new(x0, taken, self.min_distance):
-                    first = [x0]
-                    self._exact_first = self.simulated[i0]["design"]
-                    pend = torch.cat([pend, x0[None]])
-                    taken = torch.cat([taken, x0[None]])
+                x0, lead = Xs[i0], self.simulated[i0]["design"]
+            elif self.lead is not None:  # the given design leads, until it is taken
+                x0, lead = self._unit([self.lead])[0], self.lead
+            else:
+                x0 = lead = None
+            if x0 is not None and n > 0 and _batch.is_new(x0, taken, self.min_distance):
+                first = [x0]
+                self._exact_first = dict(lead)
+                pend = torch.cat([pend, x0[None]])
+                taken = torch.cat([taken, x0[None]])
             kind = "penalized" if complete else "simulated"
             diagnostics: dict[str, Any] = {"log_acquisition": []}
             X_new = torch.stack(first) if first else torch.zeros(0, self.space.dim)
@@ -935,4 +946,5 @@ class BatchBayesianOptimizer(OuterBooks):
                 else {}
             ),
             **({"best_on": self.best_on} if self.best_on != BEST_ON[0] else {}),
+            **({"lead": dict(self.lead)} if self.lead is not None else {}),
         }

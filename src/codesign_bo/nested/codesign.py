@@ -459,7 +459,11 @@ class NestedCoDesign:
                     if self.simulator is not None:  # the simulated points so far (the
                         # posterior best of Eq. 24 and the next batch are on them)
                         keep = self._trust(store, run_id, executor)
-                        journal.settings.update(self._sim.optimizer_settings(self.strategy, keep))
+                        settings = self._sim.optimizer_settings(self.strategy, keep)
+                        optimum = self._trusted_optimum(store, run_id, search=True)
+                        if optimum is not None:  # the next batch starts at it
+                            settings["lead"] = optimum["design"]
+                        journal.settings.update(settings)
                         journal.reload()
                     if journal.status().stop:
                         break
@@ -575,6 +579,13 @@ class NestedCoDesign:
             best_cost, se = pb.cost, pb.se
         history = [e.summary("wall_time_s") for e in evals]
         simulations = None
+        optimum = self._trusted_optimum(store, run_id, search=False)
+        if optimum is not None:
+            lead = self._lead_prototype(done, optimum)
+            optimum = {**optimum, "recommended": lead is not None}
+            if lead is not None:  # the simulator's optimum, built and flown as it says
+                best, best_cost = lead, lead.cost
+                se = (lead.result or {}).get("best_cost_se") if self.noise_aware else None
         if self.simulator is not None:
             flown = [
                 e.result.get("windows_flown")
@@ -591,6 +602,8 @@ class NestedCoDesign:
                 simulations["trusted"] = self._sim.trusted()
             elif sim.kept_untrusted is not None:
                 simulations["trusted"] = self._trust(store, run_id, None) is None
+            if sim.searches_optimum:
+                simulations["optimum"] = optimum
         return CoDesignResult(
             run_name=self.run_name,
             batch_size=self.batch_size,
@@ -598,7 +611,13 @@ class NestedCoDesign:
             evaluations=len(evals),
             failures=sum(e.state == EvaluationState.FAILED for e in evals),
             best_design=best.design if best else None,
-            best_control=best.control_best if best else None,
+            best_control=(
+                dict(optimum["control"])
+                if optimum is not None and optimum["recommended"]
+                else best.control_best
+                if best
+                else None
+            ),
             best_cost=best_cost,
             converged=converged,
             stop_reason=reason,
@@ -674,6 +693,50 @@ class NestedCoDesign:
         # design k of the trusted_designs is tuned as with designs=trusted_designs
         self._simulate_designs(executor, todo, first=sim.designs)
         return None
+
+    def _trusted_optimum(self, store: Store, run_id: int, *, search: bool) -> dict[str, Any] | None:
+        """The simulator's optimum of design and setting
+        (``SimulatorSettings.trusted_optimum``), once the first iteration's prototypes agree
+        with their simulated flights: searched now if ``search`` (kept in the store; a resumed
+        run reads it), else only as stored.  None: not asked for, not trusted, not searched."""
+        from .sim_optimum import SimulatorOptimum
+        from .simulation import trusts_simulator
+
+        sim = self.strategy.simulator
+        if sim is None or not sim.searches_optimum:
+            return None
+        evals = store.evaluations(run_id)
+        first = min((e.iteration for e in evals), default=None)
+        prototypes = [e for e in evals if e.iteration == first]
+        if not prototypes or not all(e.state.final for e in prototypes):
+            return None
+        if not trusts_simulator(prototypes, sim.trust_tolerance):
+            return None
+        books = SimulatorOptimum(store, self.run_name)
+        if not search:
+            return books.result()
+        start = self._sim.best()
+        if start is None:
+            return None
+        s = self.schedule
+        return books.search(
+            self.simulator,
+            self.plant_space,
+            self.control_space,
+            (s.settle_s, s.perform_s),
+            sim.trusted_optimum,
+            start,
+        )
+
+    def _lead_prototype(self, done: list[Any], optimum: Mapping[str, Any]) -> Any:
+        """The prototype built at the simulator's optimum, if it flew within the trust
+        tolerance of its simulated flight (None otherwise)."""
+        from .simulation import trusts_simulator
+
+        design = dict(optimum["design"])
+        lead = next((e for e in done if dict(e.design) == design), None)
+        tol = self.strategy.simulator.trust_tolerance
+        return lead if lead is not None and trusts_simulator([lead], tol) else None
 
     def _simulate_designs(self, executor: Executor, todo: list[Any], first: int = 0) -> None:
         """Tune each of the simulated designs ``todo`` in the simulator (into the books);

@@ -99,7 +99,11 @@ UNTRUSTED_DESIGNS = 12
 #: setting's default today: warm flights at the settings' own tolerance, all the simulated
 #: designs kept whatever the first prototypes say (a resumed run is checked against it; a
 #: campaign's table, by ``settings.upgrade_mapping``).
-SIMULATOR_KEYS_ADDED: dict[str, Any] = {"warm_epsilon": None, "untrusted_designs": None}
+SIMULATOR_KEYS_ADDED: dict[str, Any] = {
+    "warm_epsilon": None,
+    "untrusted_designs": None,
+    "trusted_optimum": None,
+}
 
 
 def check_warm_epsilon(value: Any, field: str) -> float | None:
@@ -192,6 +196,14 @@ class SimulatorSettings:
     flight's prior lets the rig flight stop at a coarser tolerance without choosing a worse
     setting: on ``bat-lab`` (``docs/sim-informed.md``) the same 19 designs' warm flights at 1 %
     flew 44 % of the study's cold windows and chose a setting of lower true cost in 12 of 16.
+    ``trusted_optimum``: once the first prototypes agree with their simulated flights (as
+    for ``trusted_designs``), search the simulator's own optimum of design and setting
+    together with this many simulated windows (:mod:`~codesign_bo.nested.sim_optimum`: one
+    window at one setting each, Nelder-Mead from the best simulated design), start the next
+    batch with that design, and, if its prototype then flies within ``trust_tolerance`` of its
+    simulated flight, recommend it at the simulator's setting (``None``, the default: never;
+    :data:`~codesign_bo.nested.sim_optimum.OPTIMUM_EVALUATIONS`, 64, is the count measured).
+    Where the first prototypes disagree nothing changes.
     """
 
     designs: int = SIMULATED_DESIGNS
@@ -205,6 +217,7 @@ class SimulatorSettings:
     trusted_designs: int | None = None
     untrusted_designs: int | str | None = "auto"
     trust_tolerance: float = TRUST_TOLERANCE
+    trusted_optimum: int | None = None
 
     def __post_init__(self) -> None:
         from ..bo.optimizer import BEST_ON
@@ -281,6 +294,20 @@ class SimulatorSettings:
                 "simulator.trust_tolerance", f"must be a number > 0, got {tol!r}"
             )
         object.__setattr__(self, "trust_tolerance", float(tol))
+        if self.trusted_optimum is False:  # a space file's "off"
+            object.__setattr__(self, "trusted_optimum", None)
+        opt = self.trusted_optimum
+        if opt is not None:
+            if isinstance(opt, bool) or not isinstance(opt, int) or opt < 4:
+                raise InvalidInputError(
+                    "simulator.trusted_optimum",
+                    f"must be None or a number of simulated windows >= 4, got {opt!r}",
+                )
+            if self.transfer:
+                raise InvalidInputError(
+                    "simulator.trusted_optimum",
+                    "starts a later batch: sim-transfer builds one prototype only",
+                )
 
     @property
     def optimizes_first(self) -> bool:
@@ -317,6 +344,11 @@ class SimulatorSettings:
         """Whether the first prototypes decide how far the simulator is trusted
         (``trusted_designs`` or ``untrusted_designs`` set)."""
         return self.trusted_designs is not None or self.kept_untrusted is not None
+
+    @property
+    def searches_optimum(self) -> bool:
+        """Whether the simulator's optimum is searched once trusted (``trusted_optimum``)."""
+        return self.trusted_optimum is not None
 
 
 def check_simulator(
@@ -637,6 +669,19 @@ class SimulatorBooks:
             for e in evals
             if e.state.value in ("complete", "failed")
         ]
+
+    def best(self) -> dict[str, float] | None:
+        """The simulated evaluation of the lowest cost as one point over design and setting
+        (its design and the setting its flight chose; None: none flew)."""
+        done = [
+            e
+            for e in self._evaluations()
+            if e.state.value == "complete" and e.control_best and e.cost is not None
+        ]
+        if not done:
+            return None
+        e = min(done, key=lambda e: (e.cost, e.id))
+        return {**dict(e.design), **dict(e.control_best)}
 
     def optimizer_settings(self, strategy: Any, keep: int | None = None) -> dict[str, Any]:
         """The outer optimizer's ``simulated`` (``keep``: see :meth:`rows`), ``source_model``
