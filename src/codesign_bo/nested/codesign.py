@@ -79,6 +79,11 @@ def evaluate_design(
     return out
 
 
+#: The stop reason of a run whose prototype at the simulator's optimum flew as the simulator
+#: says (``SimulatorSettings.trusted_optimum``): it is then the recommendation.
+OPTIMUM_FLOWN = "the simulator's optimum flew on the rig as the simulator says"
+
+
 @dataclass
 class CoDesignResult:
     """Outcome of a nested co-design run (also what ``summary.json`` reports per batch size)."""
@@ -465,6 +470,8 @@ class NestedCoDesign:
                             settings["lead"] = optimum["design"]
                         journal.settings.update(settings)
                         journal.reload()
+                        if optimum is not None and self._optimum_flown(store, run_id, optimum):
+                            break  # it is the recommendation: no prototype can change that
                     if journal.status().stop:
                         break
                     t = time.perf_counter()
@@ -481,7 +488,11 @@ class NestedCoDesign:
                     best = opt.best[1] if opt.n_complete else None
                     cb.on_iteration(todo[-1].iteration, best)
             status = journal.status()
-            result = self._result(store, run_id, journal.optimizer, status.converged, status.reason)
+            converged, reason = status.converged, status.reason
+            optimum = self._trusted_optimum(store, run_id, search=False)
+            if optimum is not None and self._optimum_flown(store, run_id, optimum):
+                converged, reason = True, OPTIMUM_FLOWN
+            result = self._result(store, run_id, journal.optimizer, converged, reason)
             times["total_s"] = time.perf_counter() - t_start
             result.wall_time_s = times
             return result
@@ -727,6 +738,11 @@ class NestedCoDesign:
             sim.trusted_optimum,
             start,
         )
+
+    def _optimum_flown(self, store: Store, run_id: int, optimum: Mapping[str, Any]) -> bool:
+        """Whether the simulator's optimum was built and flew as the simulator says."""
+        done = store.evaluations(run_id, state=["complete"])
+        return self._lead_prototype(done, optimum) is not None
 
     def _lead_prototype(self, done: list[Any], optimum: Mapping[str, Any]) -> Any:
         """The prototype built at the simulator's optimum, if it flew within the trust
