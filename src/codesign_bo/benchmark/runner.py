@@ -15,7 +15,7 @@ today's).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, wait
 from pathlib import Path
 from typing import Any
@@ -191,7 +191,7 @@ def check_settings(
         config = stored.get(t.name)
         if not isinstance(config, dict) or "strategy" not in config:
             continue  # not stored, or stored before tasks recorded their settings
-        diff = differences(config["strategy"], settings[t.strategy])
+        diff = differences(_as_today(config["strategy"]), settings[t.strategy])
         if diff:
             raise InvalidInputError(
                 "--resume",
@@ -200,6 +200,17 @@ def check_settings(
                 "another --out directory",
             )
     return settings
+
+
+def _as_today(strategy: Mapping[str, Any]) -> dict[str, Any]:
+    """A stored task's strategy settings with the simulator keys added since at what it flew
+    (:data:`~codesign_bo.nested.simulation.SIMULATOR_KEYS_ADDED`)."""
+    from ..nested.simulation import SIMULATOR_KEYS_ADDED
+
+    out = dict(strategy)
+    if isinstance(out.get("simulator"), Mapping):
+        out["simulator"] = SIMULATOR_KEYS_ADDED | dict(out["simulator"])
+    return out
 
 
 def _unique(tasks: Iterable[Task]) -> list[Task]:

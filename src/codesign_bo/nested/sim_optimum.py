@@ -225,9 +225,14 @@ class SimulatorOptimum:
         """Fly (and keep) one window at ``point``; its cost, or None where it did not fly."""
         design = {n: point[n] for n in names_p}
         control = {n: point[n] for n in names_c}
-        (eid,) = self.store.add_batch(
-            run, k, [design], diagnostics={"iteration": k, "kind": "simulated-joint"}
-        )
+        # a window a kill left running (then pending again) is this one: the same point
+        pending = [e for e in self.store.evaluations(run, state=["pending"]) if e.iteration == k]
+        if pending:
+            eid = pending[0].id
+        else:
+            (eid,) = self.store.add_batch(
+                run, k, [design], diagnostics={"iteration": k, "kind": "simulated-joint"}
+            )
         self.store.mark_running(eid)
         out = joint_window(simulator, design, control, settle_s, perform_s)
         if out["success"]:

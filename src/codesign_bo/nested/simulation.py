@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, Any
 from ..errors import InvalidInputError
 from ..space import Space
 from ..store.records import Window
+from .sim_optimum import OPTIMUM_EVALUATIONS
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..bo.stopping import ConvergenceRule
@@ -201,9 +202,10 @@ class SimulatorSettings:
     together with this many simulated windows (:mod:`~codesign_bo.nested.sim_optimum`: one
     window at one setting each, Nelder-Mead from the best simulated design), start the next
     batch with that design, and, if its prototype then flies within ``trust_tolerance`` of its
-    simulated flight, recommend it at the simulator's setting (``None``, the default: never;
-    :data:`~codesign_bo.nested.sim_optimum.OPTIMUM_EVALUATIONS`, 64, is the count measured).
-    Where the first prototypes disagree nothing changes.
+    simulated flight, recommend it at the simulator's setting and stop (the default
+    :data:`~codesign_bo.nested.sim_optimum.OPTIMUM_EVALUATIONS`, 64 windows; ``None`` or
+    ``False``: never; ``sim-transfer`` never).  Where the first prototypes disagree nothing
+    changes.
     """
 
     designs: int = SIMULATED_DESIGNS
@@ -217,7 +219,7 @@ class SimulatorSettings:
     trusted_designs: int | None = None
     untrusted_designs: int | str | None = "auto"
     trust_tolerance: float = TRUST_TOLERANCE
-    trusted_optimum: int | None = None
+    trusted_optimum: int | None = OPTIMUM_EVALUATIONS
 
     def __post_init__(self) -> None:
         from ..bo.optimizer import BEST_ON
@@ -303,11 +305,6 @@ class SimulatorSettings:
                     "simulator.trusted_optimum",
                     f"must be None or a number of simulated windows >= 4, got {opt!r}",
                 )
-            if self.transfer:
-                raise InvalidInputError(
-                    "simulator.trusted_optimum",
-                    "starts a later batch: sim-transfer builds one prototype only",
-                )
 
     @property
     def optimizes_first(self) -> bool:
@@ -337,7 +334,10 @@ class SimulatorSettings:
         is compared on: ``"auto"`` and the value it stands for are the same settings)."""
         from dataclasses import asdict
 
-        return asdict(self) | {"untrusted_designs": self.kept_untrusted}
+        return asdict(self) | {
+            "untrusted_designs": self.kept_untrusted,
+            "trusted_optimum": self.trusted_optimum if self.searches_optimum else None,
+        }
 
     @property
     def decides_trust(self) -> bool:
@@ -347,8 +347,9 @@ class SimulatorSettings:
 
     @property
     def searches_optimum(self) -> bool:
-        """Whether the simulator's optimum is searched once trusted (``trusted_optimum``)."""
-        return self.trusted_optimum is not None
+        """Whether the simulator's optimum is searched once trusted (``trusted_optimum``; never
+        for ``sim-transfer``, which builds one prototype)."""
+        return self.trusted_optimum is not None and not self.transfer
 
 
 def check_simulator(
