@@ -540,9 +540,10 @@ def table(results: dict[str, Any]) -> str:
 #: the benchmark's strategy names of this script's arms
 BENCHMARK_ARMS = {
     "local-penalization": "local-penalization",
-    # its default: 48 designs first, then 12 once distrusted (before: ar1-eps01, and before
-    # that ar1); a benchmark store refuses to resume a cell run with other settings
-    "sim-informed": "ar1-eps01-d48-untrust",
+    # its default: 48 designs first, 12 once distrusted, the simulator's optimum once trusted
+    # (before: ar1-eps01-d48-untrust, ar1-eps01, ar1); a benchmark store refuses to resume a
+    # cell run with other settings
+    "sim-informed": "ar1-eps01-d48-untrust-opt",
     "sim-transfer": "sim-transfer",
 }
 

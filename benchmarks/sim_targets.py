@@ -6,7 +6,9 @@ Reads the stored runs of ``benchmarks/sim_informed.py`` and of the bat-lab bench
 is flown here), pools every file's seeds per mismatch level (``SOURCES``: a seed of an arm is
 taken from the first file that has it), and checks each setting against the study's targets
 (4 designs per batch, regret on the rig's true cost, a recommendation that does not fly the
-worst; sign tests over seeds, ties dropped, p < 0.05):
+worst; sign tests over seeds, ties dropped, p < 0.05).  Where the default was not flown on a
+seed, the run of ``UNTRUSTED_SAME`` stands in for it if its first prototypes disagreed with
+their simulated flights (then the two are the same run):
 
 * ``half``: at the default mismatch, at most half of lab-only's prototypes (median);
 * ``lab``: regret not worse than lab-only's (the sign test does not decide it worse), at the
@@ -56,14 +58,20 @@ SOURCES: dict[str, tuple[str, ...]] = {
 
 #: the settings checked (arms of sim_informed.py) and what a reader calls them
 SETTINGS = {
-    "ar1-eps01-d48-untrust": "the default (48 first, then 12 once they disagree)",
+    "ar1-eps01-d48-untrust-opt": "the default (48 first; 12 once they disagree, the "
+    "simulator's optimum once they agree)",
+    "ar1-eps01-d48-untrust": "48 first, then 12 once they disagree (the default before)",
     "ar1-eps01": "12 simulated designs first (the default before)",
     "ar1-eps01-d48": "48 simulated designs first",
     "ar1-eps01-trust": "12, then 48 once the first prototypes agree",
     "ar1-eps01-opt": "the simulator optimized first",
     "ar1-opt": "the simulator optimized first, warm flights to 0.1 %",
 }
-LAB, TRANSFER, DEFAULT = "local-penalization", "sim-transfer", "ar1-eps01-d48-untrust"
+LAB, TRANSFER, DEFAULT = "local-penalization", "sim-transfer", "ar1-eps01-d48-untrust-opt"
+#: the default is this arm wherever the first prototypes disagree with their simulated
+#: flights (nothing is searched then: the same run, tests/test_sim_optimum.py); its untrusted
+#: runs stand in for the default's on the seeds the default was not flown on
+UNTRUSTED_SAME = "ar1-eps01-d48-untrust"
 #: "about one batch" at none: the first two prototypes and one batch of four
 ONE_BATCH = 6
 #: fewer seeds in common than this: a target is "not measured", not met or missed
@@ -90,6 +98,10 @@ def level_runs(level: str) -> list[dict[str, Any]]:
             if ok and r["arm"] in wanted and key not in seen and "error" not in r:
                 seen.add(key)
                 out.append(r)
+    flown = {r["seed"] for r in out if r["arm"] == DEFAULT}
+    for r in [r for r in out if r["arm"] == UNTRUSTED_SAME]:
+        if r["seed"] not in flown and (r.get("simulations") or {}).get("trusted") is False:
+            out.append({**r, "arm": DEFAULT, "stands_in": UNTRUSTED_SAME})
     return out
 
 
@@ -162,8 +174,9 @@ def check(level: str, runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
-def render(rows: list[dict[str, Any]]) -> str:
+def render(rows: list[dict[str, Any]], stand_ins: dict[str, int] | None = None) -> str:
     mark = {True: "met", False: "**not met**", None: "not measured"}
+    stand_ins = {k: v for k, v in (stand_ins or {}).items() if v}
     lines = [
         "| level | setting | seeds | prototypes (median; ratio of medians to lab-only's on "
         "their common seeds) "
@@ -181,6 +194,11 @@ def render(rows: list[dict[str, Any]]) -> str:
             f"{'' if r['arm'] == DEFAULT else _pair_text(r['against_default'])} | {targets} |"
         )
     lines.append("")
+    for level, n in stand_ins.items():
+        lines.append(
+            f"* `{level}`: {n} of the default's seeds are runs of `{UNTRUSTED_SAME}` whose first "
+            "prototypes disagreed with their simulated flights (the same run: nothing searched)."
+        )
     for level in dict.fromkeys(r["level"] for r in rows):
         r = next(x for x in rows if x["level"] == level)
         if r["transfer_seeds"] is not None:
@@ -228,7 +246,8 @@ def main() -> None:
         for level, level_rows in runs.items():
             name = "sim_informed_regret" + ("" if level == "default" else f"_{level}") + ".png"
             si.plot({"runs": level_rows}, Path(a.figures) / name, level, (LAB, DEFAULT, TRANSFER))
-    text = render(rows)
+    stand_ins = {lv: sum("stands_in" in r for r in rs) for lv, rs in runs.items()}
+    text = render(rows, stand_ins)
     print(text)
     if a.out:
         Path(a.out).write_text(

@@ -106,3 +106,27 @@ def test_too_few_common_seeds_measure_no_target(targets):
     (r,) = [x for x in targets.check("large", runs) if x["arm"] == "ar1-eps01-d48"]
     assert set(r["targets"].values()) == {None}
     assert "not measured" in targets.render([r])
+
+
+def test_an_untrusted_run_of_the_default_before_stands_in_only_where_the_default_was_not_flown(
+    targets, tmp_path, monkeypatch
+):
+    """The default searches the simulator's optimum only once the first prototypes agree, so
+    a run of the default before whose prototypes disagreed is the default's run; one whose
+    prototypes agreed is not, and a seed the default was flown on keeps its own run."""
+    before, default = targets.UNTRUSTED_SAME, targets.DEFAULT
+
+    def flown(arm, seed, trusted, regret):
+        return run(arm, seed, regret, 6, "large") | {"simulations": {"trusted": trusted}}
+
+    stored = [
+        flown(before, 0, False, 0.1),  # stands in
+        flown(before, 1, True, 0.2),  # agreed: the default would have searched
+        flown(before, 2, False, 0.3),  # the default's own run of seed 2 is kept
+        flown(default, 2, False, 0.4),
+    ]
+    (tmp_path / "runs.json").write_text(__import__("json").dumps({"runs": stored}))
+    monkeypatch.setattr(targets, "RESULTS", tmp_path)
+    monkeypatch.setitem(targets.SOURCES, "large", ("runs.json",))
+    mine = {r["seed"]: r["regret"] for r in targets.level_runs("large") if r["arm"] == default}
+    assert mine == {0: 0.1, 2: 0.4}
