@@ -98,6 +98,7 @@ def test_the_table_round_trips_and_a_campaign_without_one_is_unchanged():
         "simulator.model",
         "simulator.plant",
         "simulator.settings.tau",
+        "simulator.trusted_optimum",
         "simulator.untrusted_designs",
         "simulator.warm_epsilon",
         "simulator.warm_start",

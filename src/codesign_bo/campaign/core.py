@@ -52,12 +52,14 @@ from ..errors import InvalidInputError, StateError
 from ..filesystems import check_local
 from ..journal import Asked, Journal, abandoned
 from ..locking import OutputLock
+from ..nested.codesign import OPTIMUM_FLOWN
 from ..nested.inner import skipped
 from ..nested.protocols import Session, WindowResult
 from ..nested.simulation import RIG_CONVERGENCE_N, rig_convergence
 from ..settings import upgrade_mapping
 from ..store import EvaluationRecord, Store, TransitionError, Window
 from .names import check_name, shown
+from .optimum import optimum_books, optimum_windows, simulator_optimum
 from .protocol import RecordingSession, ReplaySession, done_line
 from .report import write_report
 from .results import ResultRow, batch_csv, check_as_built, check_note, read_results
@@ -322,24 +324,38 @@ class Campaign:
 
     def _simulated_settings(self) -> dict[str, Any]:
         """The outer optimizer's simulator source (none without simulated data: a campaign
-        without a simulator is exactly as it always was)."""
+        without a simulator is exactly as it always was), and with ``trusted_optimum`` the
+        simulator's optimum as the design the next batch starts at (``lead``), once searched."""
         if not has_simulated(self):
             return {}
         sim = self.spec.simulator
         keep = None
-        if sim is not None and sim.untrusted_designs is not None:
+        trust = None
+        if sim is not None and sim.decides_trust:
             trust = simulator_trust(self)  # a missing simulated flight: not trusted
+        if sim is not None and sim.untrusted_designs is not None:
             if trust is not None and trust["trusted"] is not True:
                 keep = sim.untrusted_designs
         rows = books_of(self).rows(keep)
         if not rows:
             return {}
         n = RIG_CONVERGENCE_N if sim is None else sim.convergence_n
-        return {
+        out = {
             "simulated": rows,
             "source_model": self.source_model,
             "convergence": rig_convergence(self.spec.convergence, n),  # Eq. 24's n on the rig
         }
+        optimum = simulator_optimum(self, trust)
+        if optimum is not None:  # the next batch starts exactly at it, until it is asked
+            out["lead"] = dict(optimum["design"])
+        return out
+
+    def optimum_flown(self) -> bool:
+        """Whether the simulator's optimum (``[simulator] trusted_optimum``) was built and flew
+        as the simulator says: it is then the recommendation, and the campaign has stopped
+        (:data:`~codesign_bo.nested.codesign.OPTIMUM_FLOWN`)."""
+        optimum = simulator_optimum(self)
+        return optimum is not None and optimum["recommended"]
 
     def require_simulator(self) -> Any:
         """The campaign's simulator plant; refused (``InvalidInputError`` naming
@@ -440,7 +456,8 @@ class Campaign:
 
         Asking again while designs are pending returns them, never a new batch.  ``more=K``
         asks for ``K`` extra designs beside the pending ones (penalized by them), recorded as
-        a batch of their own.  Once the campaign has stopped (Eq. 24 or its budget) and
+        a batch of their own.  Once the campaign has stopped (Eq. 24, its budget, or the
+        simulator's optimum flown as the simulator says: ``[simulator] trusted_optimum``) and
         nothing is pending, the list is empty.  One transaction holding the write lock, so
         two suggests at once cannot make two batches.
         """
@@ -461,19 +478,24 @@ class Campaign:
                 self._replace(j, slots[:more])
             elif more is not None:
                 j.ask(n=more)
-            elif not pending and not j.status().stop:
+            elif not pending and not j.status().stop and not self.optimum_flown():
                 j.ask()
             return [Asked(e.id, e.iteration, e.index, dict(e.design)) for e in j.pending()]
 
     def trust(self, progress: Callable[[int, int], None] | None = None) -> dict[str, Any] | None:
-        """The ``[simulator]`` table's ``trusted_designs`` or ``untrusted_designs`` decision,
-        taken from the first prototypes once they are all finished (``suggest`` calls it
-        first): each one's rig cost against its simulated flight (flown now where missing;
-        :func:`~codesign_bo.campaign.simulator.simulator_trust`).  With ``trusted_designs``,
-        when they agree and no later batch was asked, the simulated designs are first brought
-        up to ``trusted_designs`` (the Sobol sequence's next points, each committed as it
-        finishes; ``progress(done, total)``); ``simulated_now`` says how many.  None without
-        either key or before the first batch is finished."""
+        """The ``[simulator]`` table's ``trusted_designs``, ``untrusted_designs`` or
+        ``trusted_optimum`` decision, taken from the first prototypes once they are all
+        finished (``suggest`` calls it first): each one's rig cost against its simulated flight
+        (flown now where missing; :func:`~codesign_bo.campaign.simulator.simulator_trust`).
+        With ``trusted_designs``, when they agree and no later batch was asked, the simulated
+        designs are first brought up to ``trusted_designs`` (the Sobol sequence's next points,
+        each committed as it finishes; ``progress(done, total)``); ``simulated_now`` says how
+        many.  With ``trusted_optimum``, when they agree, the simulator's optimum of design and
+        setting is then searched (``trusted_optimum`` simulated windows, each committed as it
+        finishes, ``progress(done, total)``; a kill loses none and the next call finishes the
+        search): ``optimum`` is :func:`~codesign_bo.campaign.optimum.simulator_optimum` (None
+        where they do not agree), and ``searched_now`` how many windows flew now.  None without
+        any of the keys or before the first batch is finished."""
         trust = simulator_trust(self, fly=True)
         if trust is None:
             return None
@@ -483,6 +505,10 @@ class Campaign:
             if simulated_design_count(self) < sim.trusted_designs:
                 r = self.simulate(sim.trusted_designs, progress=progress)
                 trust["simulated_now"] = r["designs"]
+        if sim.trusted_optimum is not None:
+            before = optimum_windows(self)
+            trust["optimum"] = simulator_optimum(self, trust, search=True, progress=progress)
+            trust["searched_now"] = optimum_windows(self) - before
         return trust
 
     def replacement_slots(self) -> list[int]:
@@ -883,8 +909,20 @@ class Campaign:
         if simulated is not None:  # never prototypes, never priced
             data["simulated"] = simulated
         trust = simulator_trust(self)
-        if trust is not None:  # the [simulator] table's trusted_designs or untrusted_designs
+        if trust is not None:  # the [simulator] table's trust keys
             data["simulator_trust"] = trust
+        optimum = simulator_optimum(self, trust)
+        if optimum is not None:  # [simulator] trusted_optimum, searched
+            data["simulator_optimum"] = optimum
+            if optimum["recommended"]:  # built and flown as the simulator says: the best
+                lead = self.design(optimum["prototype"])
+                data["best"] = {
+                    "id": lead.id,
+                    "design": lead.design,
+                    "control": dict(optimum["control"]),  # the simulator's setting
+                    "cost": lead.cost,
+                } | self._estimate_keys(lead, flights)
+                data |= {"converged": True, "stopped": True, "stop_reason": OPTIMUM_FLOWN}
         return CampaignStatus(data, rows=[e.summary() for e in evals])
 
     def _estimate_keys(self, e: EvaluationRecord, flights: Mapping[int, int]) -> dict[str, Any]:
@@ -968,6 +1006,9 @@ class Campaign:
         }
         if has_simulated(self):  # the simulator's evaluations, apart from the prototypes
             out["simulated"] = simulated_export(self)
+        optimum = simulator_optimum(self)
+        if optimum is not None:  # [simulator] trusted_optimum: what status recommends
+            out["simulator_optimum"] = optimum
         return out
 
     def backup(self, to: str | os.PathLike[str]) -> int:
@@ -975,7 +1016,8 @@ class Campaign:
         processes may write (``campaign backup``; :meth:`~codesign_bo.store.Store.backup`).
         Returns the copy's size in bytes.  Its simulated runs are copied with it."""
         books = books_of(self)
-        sims = [self.store.find_run(n) for n in (books.phase_name, books.flights_name)]
+        names = (books.phase_name, books.flights_name, optimum_books(self).run_name)
+        sims = [self.store.find_run(n) for n in names]
         runs = [self.run_id, *(r.id for r in sims if r is not None)]
         return self.store.backup(to, run=runs if len(runs) > 1 else self.run_id)
 

@@ -188,6 +188,29 @@ def _facts(campaign: CampaignView, status: Mapping[str, Any]) -> str:
                 "simulation, not prototypes and not priced",
             ),
         )
+    optimum = status.get("simulator_optimum")
+    if optimum:  # [simulator] trusted_optimum, searched once the first prototypes agreed
+        said = (
+            "not built yet: the next batch starts at it"
+            if optimum["prototype"] is None
+            else f"built as design {optimum['prototype']}, not flown yet"
+            if optimum["gap"] is None
+            else f"design {optimum['prototype']} flew as the simulator says "
+            f"({100 * optimum['gap']:.1f} %): the best, at the simulator's setting"
+            if optimum["recommended"]
+            else f"design {optimum['prototype']} did not fly as the simulator says "
+            f"({100 * optimum['gap']:.1f} %)"
+        )
+        rows += (
+            (
+                "Simulator's optimum",
+                html.escape(
+                    f"{design_text(spec.plant_space, optimum['design'])}; setting "
+                    f"{design_text(spec.control_space, optimum['control'])}; J_sim = "
+                    f"{optimum['cost']:.6g} ({optimum['evaluations']} simulated windows); " + said
+                ),
+            ),
+        )
     rows += (("Next", nxt),)
     return (
         '<table class="facts">'

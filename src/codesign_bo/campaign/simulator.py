@@ -22,6 +22,10 @@ A lab's calibrated simulator is a cheap second source of ``J`` (strategy ``sim-i
     # trusted_designs = 96      # or the reverse: once they agree, simulate up to 96 designs
                                 # before the next batch (then untrusted_designs defaults to false)
     trust_tolerance = 0.08      # "agree": each within 8 % of its simulated flight (default)
+    trusted_optimum = 64        # once they agree, search the simulator's own optimum of design
+                                # and setting in 64 simulated windows; the next batch starts at
+                                # it, and once its prototype flies as the simulator says it is
+                                # the recommendation (default 64; false: never)
     [simulator.settings]        # the plant's own settings (keyword arguments)
     theta_sp_start = 10.0
 
@@ -45,7 +49,11 @@ flown and before the next batch, ``suggest`` compares each one's rig cost with i
 flight (flown now if missing); if all are within ``trust_tolerance``, it first simulates up to
 ``trusted_designs`` designs (each committed as it finishes; ``status`` shows the verdict), and
 with ``untrusted_designs`` a disagreement keeps only that many of the first simulated designs
-for every later batch.  Once simulated data exist, Eq. 24 (``status``'s stop) asks ``convergence_n`` batches of
+for every later batch.  With ``trusted_optimum`` (by default 64), where they agree, ``suggest``
+then searches the simulator's own optimum of design and setting in that many simulated windows
+(:mod:`codesign_bo.campaign.optimum`), starts the next batch exactly at its design, and once
+that prototype flies within ``trust_tolerance`` of its simulated flight recommends it at the
+simulator's setting and stops.  Once simulated data exist, Eq. 24 (``status``'s stop) asks ``convergence_n`` batches of
 prototypes without a move of the best by the tolerance (default 1, as the strategy
 ``sim-informed``: its first batch already starts at the simulator's optimum; see
 ``docs/sim-informed.md`` for what was measured).  Without a simulator and without simulated
@@ -94,6 +102,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..errors import InvalidInputError
+from ..nested.sim_optimum import OPTIMUM_EVALUATIONS, SimulatorOptimum
 from ..nested.simulation import (
     RIG_CONVERGENCE_N,
     SIMULATED_DESIGNS,
@@ -222,6 +231,7 @@ SIMULATOR_KEYS = (
     "trusted_designs",
     "untrusted_designs",
     "trust_tolerance",
+    "trusted_optimum",
 )
 
 #: At most this many simulated designs (the multi-source GP is fitted on all of them).
@@ -242,12 +252,17 @@ class SimulatorSpec:
     trusted_designs: int | None = None
     untrusted_designs: int | None = UNTRUSTED_DESIGNS  # resolved (no "auto" here)
     trust_tolerance: float = TRUST_TOLERANCE
+    trusted_optimum: int | None = OPTIMUM_EVALUATIONS  # None: off (false in the file)
 
     @property
     def decides_trust(self) -> bool:
         """Whether the first prototypes decide how far the simulator is trusted
-        (``trusted_designs`` or ``untrusted_designs`` set)."""
-        return self.trusted_designs is not None or self.untrusted_designs is not None
+        (``trusted_designs``, ``untrusted_designs`` or ``trusted_optimum`` set)."""
+        return (
+            self.trusted_designs is not None
+            or self.untrusted_designs is not None
+            or self.trusted_optimum is not None
+        )
 
     @classmethod
     def from_value(cls, value: Any, name: str, default: Any) -> SimulatorSpec | None:
@@ -343,6 +358,9 @@ class SimulatorSpec:
         )
         if self.trust_tolerance != TRUST_TOLERANCE:
             out["trust_tolerance"] = self.trust_tolerance
+        # always written: a table stored before the key searched no optimum
+        # (settings.upgrade_mapping reads its absence as false)
+        out["trusted_optimum"] = False if self.trusted_optimum is None else self.trusted_optimum
         return out
 
     def build(self) -> Any:
@@ -366,16 +384,25 @@ class SimulatorSpec:
 
 def _trust_keys(
     value: Mapping[str, Any], designs: int, name: str
-) -> tuple[int | None, int | None, float]:
-    """The table's ``trusted_designs``, ``untrusted_designs`` and ``trust_tolerance``, checked
-    as :class:`~codesign_bo.nested.simulation.SimulatorSettings` checks them (a mistake names
-    ``<name>.<key>``)."""
+) -> tuple[int | None, int | None, float, int | None]:
+    """The table's ``trusted_designs``, ``untrusted_designs``, ``trust_tolerance`` and
+    ``trusted_optimum``, checked as :class:`~codesign_bo.nested.simulation.SimulatorSettings`
+    checks them (a mistake names ``<name>.<key>``).
+
+    >>> _trust_keys({"trusted_optimum": False}, 48, "simulator")[3] is None
+    True
+    >>> _trust_keys({"trusted_optimum": 2}, 48, "simulator")
+    Traceback (most recent call last):
+    ...
+    codesign_bo.errors.InvalidInputError: simulator.trusted_optimum: must be false (off) or a number of simulated windows >= 4, got 2
+    """
     from ..nested.simulation import SimulatorSettings
 
     trust = (
         value.get("trusted_designs"),
         value.get("untrusted_designs", "auto"),
         value.get("trust_tolerance", TRUST_TOLERANCE),
+        value.get("trusted_optimum", OPTIMUM_EVALUATIONS),
     )
     try:
         checked = SimulatorSettings(
@@ -383,11 +410,20 @@ def _trust_keys(
             trusted_designs=trust[0],
             untrusted_designs=trust[1],
             trust_tolerance=trust[2],
+            trusted_optimum=trust[3],
         )
     except InvalidInputError as exc:
         key = exc.field.rpartition(".")[2]
-        raise InvalidInputError(f"{name}.{key}", exc.problem) from None
-    return checked.trusted_designs, checked.kept_untrusted, checked.trust_tolerance
+        problem = exc.problem
+        if key == "trusted_optimum":  # a space file says false, not None
+            problem = problem.replace("must be None or", "must be false (off) or", 1)
+        raise InvalidInputError(f"{name}.{key}", problem) from None
+    return (
+        checked.trusted_designs,
+        checked.kept_untrusted,
+        checked.trust_tolerance,
+        checked.trusted_optimum,
+    )
 
 
 def describe(plant: Any) -> dict[str, Any]:
@@ -460,8 +496,9 @@ def flight_rows(campaign: Campaign, evaluation: Any) -> list[dict[str, Any]]:
 
 def simulator_trust(campaign: Campaign, *, fly: bool = False) -> dict[str, Any] | None:
     """The first prototypes against their simulated flights, for the ``[simulator]`` table's
-    ``trusted_designs`` or ``untrusted_designs``; None without either key or before every
-    prototype of the first batch is finished (flown, failed or abandoned).
+    ``trusted_designs``, ``untrusted_designs`` or ``trusted_optimum``; None without any of
+    them or before every prototype of the first batch is finished (flown, failed or
+    abandoned).
 
     Returns ``tolerance``, ``trusted`` (:func:`~codesign_bo.nested.simulation.simulator_agrees`
     on each prototype's rig cost and its simulated flight's; ``None`` while a simulated flight
@@ -871,7 +908,8 @@ def _inside(space: Any, design: Mapping[str, float]) -> bool:
 
 def simulated_summary(campaign: Campaign) -> dict[str, Any] | None:
     """Status's ``simulated``: counts of simulated designs (complete, failed), imported ones,
-    simulated flights and their compute time; None without any."""
+    simulated flights and their compute time; None without any.  With the search for the
+    simulator's optimum (``trusted_optimum``), ``optimum_windows`` too (and their time)."""
     if not has_simulated(campaign):
         return None
     store, books = campaign.store, books_of(campaign)
@@ -895,21 +933,44 @@ def simulated_summary(campaign: Campaign) -> dict[str, Any] | None:
             if e.state.final:
                 out["flights"] += 1
                 out["wall_time_s"] += e.wall_time_s or 0.0
+    optimum = store.find_run(SimulatorOptimum(store, campaign.name).run_name)
+    if optimum is not None:  # only where searched: a status without it as before
+        done = [e for e in store.evaluations(optimum.id) if e.state.final]
+        out["optimum_windows"] = len(done)
+        out["wall_time_s"] += sum(e.wall_time_s or 0.0 for e in done)
     return out
 
 
 def simulated_export(campaign: Campaign) -> list[dict[str, Any]]:
     """Export's ``simulated``: every simulated evaluation, marked by its kind (``design``,
-    ``imported`` or ``flight`` of a prototype)."""
+    ``imported``, ``flight`` of a prototype, or ``optimum``: one window of the search for the
+    simulator's optimum, at the setting ``control_best``, or ``control`` where it did not fly)."""
     store, books = campaign.store, books_of(campaign)
     out: list[dict[str, Any]] = []
-    for name in (books.phase_name, books.flights_name):
+    names = (books.phase_name, books.flights_name, SimulatorOptimum(store, campaign.name).run_name)
+    for name in names:
         run = store.find_run(name)
         if run is None:
             continue
         diags = {b.iteration: b.diagnostics for b in store.batches(run.id)}
         for e in store.evaluations(run.id):
             d = diags.get(e.iteration, {})
+            if d.get("kind") == "simulator-optimum":  # the search's answer, not a window
+                continue
+            if d.get("kind") == "simulated-joint":
+                result = e.result if isinstance(e.result, dict) else {}
+                out.append(
+                    e.summary()
+                    | {
+                        "kind": "optimum",
+                        "source": "simulator",
+                        "prototype": None,
+                        "imported": None,
+                        "control": e.control_best or result.get("control"),
+                        "windows": 1 if e.state.final else 0,
+                    }
+                )
+                continue
             kind = {"imported": "imported", "simulated-flight": "flight"}.get(
                 d.get("kind"), "design"
             )

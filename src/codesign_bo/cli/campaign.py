@@ -198,6 +198,33 @@ def _trust(c: Any) -> None:
     elif sim.untrusted_designs is not None and t["trusted"] is not True:
         line += f"; the batch is chosen on the first {sim.untrusted_designs} simulated designs"
     typer.echo(line, err=True)
+    if t.get("optimum") is not None and t["optimum"]["prototype"] is None:
+        typer.echo(optimum_text(c.spec, t["optimum"]) + "; the batch starts at it", err=True)
+
+
+def optimum_text(spec: Any, o: dict) -> str:
+    """One line on the simulator's optimum of ``[simulator] trusted_optimum`` (suggest,
+    status)."""
+    from ..campaign.report import design_text
+
+    line = (
+        f"simulator's optimum ({o['evaluations']} simulated windows): "
+        f"{design_text(spec.plant_space, o['design'])}; setting "
+        f"{design_text(spec.control_space, o['control'])}; J_sim = {o['cost']:.6g}"
+    )
+    if o["prototype"] is None:
+        return line
+    if o["gap"] is None:
+        return line + f"; built as design {o['prototype']}, not flown as the simulator says yet"
+    if o["recommended"]:
+        return (
+            line + f"; design {o['prototype']} flew as the simulator says "
+            f"({100 * o['gap']:.1f} %): the recommendation, at the simulator's setting"
+        )
+    return (
+        line + f"; design {o['prototype']} did not fly as the simulator says "
+        f"({100 * o['gap']:.1f} %): not the recommendation"
+    )
 
 
 _AS_BUILT = typer.Option(
@@ -509,10 +536,18 @@ def status(
             f"simulated (not prototypes, not priced): {sim['designs']} designs"
             + (f", {sim['failed']} that did not fly" if sim["failed"] else "")
             + (f", {sim['imported']} imported" if sim["imported"] else "")
-            + f", {sim['flights']} prototype flights; {sim['wall_time_s']:.1f} s of simulation"
+            + f", {sim['flights']} prototype flights"
+            + (
+                f", {sim['optimum_windows']} windows searching its optimum"
+                if sim.get("optimum_windows")
+                else ""
+            )
+            + f"; {sim['wall_time_s']:.1f} s of simulation"
         )
     if st.get("simulator_trust"):
         typer.echo(trust_text(st["simulator_trust"]))
+    if st.get("simulator_optimum"):
+        typer.echo(optimum_text(c.spec, st["simulator_optimum"]))
 
 
 @campaign_app.command("report")
