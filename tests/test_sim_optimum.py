@@ -191,3 +191,55 @@ def test_a_batch_starts_exactly_at_its_lead_until_it_is_taken(a, b):
     opt.tell(batch, [d["a"] ** 2 + d["b"] ** 2 for d in batch])
     assert lead not in opt.ask()
     assert opt.settings()["lead"] == lead
+
+
+class _NeverFlies:
+    """A simulator whose windows from a fresh start never fly (its tuned flights do)."""
+
+    def __init__(self, plant):
+        self.plant = plant
+        self.plant_space, self.control_space = plant.plant_space, plant.control_space
+        self.fresh = False
+
+    def start(self, design):
+        session = self.plant.start(design)
+        if not self.fresh:
+            return session
+
+        class Failing:
+            def run_window(self, control, settle_s, perform_s):
+                w = session.run_window(control, settle_s, perform_s)
+                w.success = False
+                return w
+
+            def close(self):
+                session.close()
+
+        return Failing()
+
+
+def test_a_search_in_which_no_window_flies_leaves_the_run_as_without_it(monkeypatch):
+    """Every window of the search fails: no optimum, the run goes on and ends as a run
+    without trusted_optimum would (no lead, its own recommendation)."""
+    import codesign_bo.nested.sim_optimum as so
+
+    sim = _NeverFlies(NoisyToyPlant(noise_sd=0.0))
+    real = so.joint_window
+
+    def window(simulator, *args):
+        sim.fresh = True
+        try:
+            return real(simulator, *args)
+        finally:
+            sim.fresh = False
+
+    monkeypatch.setattr(so, "joint_window", window)
+    store, plain = Store.memory(), Store.memory()
+    result = _codesign(sim, store, trusted_optimum=8).run()
+    base = _codesign(NoisyToyPlant(noise_sd=0.0), plain, trusted_optimum=None).run()
+    assert result.simulations["optimum"] is None
+    assert [e.state.value for e in store.evaluations("toy/simulator-optimum")] == ["failed"] * 8
+    assert [(e.design, e.cost) for e in store.evaluations("toy")] == [
+        (e.design, e.cost) for e in plain.evaluations("toy")
+    ]
+    assert (result.best_design, result.best_control) == (base.best_design, base.best_control)

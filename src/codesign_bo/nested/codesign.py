@@ -730,14 +730,19 @@ class NestedCoDesign:
         if start is None:
             return None
         s = self.schedule
-        return books.search(
-            self.simulator,
-            self.plant_space,
-            self.control_space,
-            (s.settle_s, s.perform_s),
-            sim.trusted_optimum,
-            start,
-        )
+        try:
+            return books.search(
+                self.simulator,
+                self.plant_space,
+                self.control_space,
+                (s.settle_s, s.perform_s),
+                sim.trusted_optimum,
+                start,
+            )
+        except InvalidInputError as exc:  # no simulated window flew: the run goes on without
+            if exc.field != "simulator":
+                raise
+            return None
 
     def _optimum_flown(self, store: Store, run_id: int, optimum: Mapping[str, Any]) -> bool:
         """Whether the simulator's optimum was built and flew as the simulator says."""
