@@ -34,6 +34,11 @@ ROOT = Path(__file__).resolve().parents[1]
 TOY = (ROOT / "examples" / "campaign" / "toy-space.toml").read_text()
 
 
+def _answer(found):
+    """An answer without its compute time (which no two runs share)."""
+    return None if found is None else {k: v for k, v in found.items() if k != "wall_time_s"}
+
+
 def exact(keys: str = "trusted_optimum = 24\n") -> str:
     """The ``[simulator]`` table of the toy without its noise, with ``keys``."""
     return (
@@ -139,7 +144,7 @@ def test_a_trusted_campaign_searches_leads_recommends_at_the_simulators_setting_
         ref = SimulatorOptimum(Store.memory(), "ref").search(
             sim, sim.plant_space, sim.control_space, (5.0, 5.0), 24, start
         )
-        assert {k: optimum[k] for k in ref} == ref
+        assert {k: optimum[k] for k in _answer(ref)} == _answer(ref)
         assert abs(ref["design"]["a"] - 0.3) < 0.05 and abs(ref["design"]["b"] - 0.6) < 0.05
         # the next batch starts exactly at its design
         batch = c.suggest()
@@ -305,7 +310,7 @@ def test_a_kill_during_the_search_loses_nothing_and_the_next_suggest_finishes_it
         batch = [a.design for a in c.suggest()]
         assert again.started == 24 - 9
         assert batch == whole["batch"] and batch[0] == whole["optimum"]["design"]
-        assert simulator_optimum(c) == whole["optimum"]
+        assert _answer(simulator_optimum(c)) == _answer(whole["optimum"])
 
 
 def test_a_second_search_at_once_is_refused_naming_the_first(tmp_path):

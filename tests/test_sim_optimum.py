@@ -23,6 +23,11 @@ from codesign_bo.store import Store
 SCHEDULE = (5.0, 5.0)
 
 
+def _answer(found):
+    """An answer without its compute time (which no two runs share)."""
+    return None if found is None else {k: v for k, v in found.items() if k != "wall_time_s"}
+
+
 def _codesign(simulator, store, *, plant=None, name="toy", **options):
     return NestedCoDesign(
         plant if plant is not None else NoisyToyPlant(noise_sd=0.02),
@@ -99,15 +104,13 @@ def test_a_killed_search_resumes_and_flies_only_the_windows_it_had_not():
         again, sim.plant_space, sim.control_space, SCHEDULE, 30, start
     )
     assert again.started == 30 - 14
-    assert resumed == whole
+    assert _answer(resumed) == _answer(whole)
     # asked once more, the stored answer: nothing flies
     third = _Counting(sim)
-    assert (
-        SimulatorOptimum(store, "r").search(
-            third, sim.plant_space, sim.control_space, SCHEDULE, 30, start
-        )
-        == whole
+    stored = SimulatorOptimum(store, "r").search(
+        third, sim.plant_space, sim.control_space, SCHEDULE, 30, start
     )
+    assert _answer(stored) == _answer(whole)
     assert third.started == 0
 
 

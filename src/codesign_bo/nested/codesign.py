@@ -615,6 +615,8 @@ class NestedCoDesign:
                 simulations["trusted"] = self._trust(store, run_id, None) is None
             if sim.searches_optimum:
                 simulations["optimum"] = optimum
+                if optimum is not None:  # its windows are simulated compute time too
+                    simulations["wall_time_s"] += optimum["wall_time_s"]
         return CoDesignResult(
             run_name=self.run_name,
             batch_size=self.batch_size,

@@ -7,7 +7,7 @@ The simulator is cheap, smooth and deterministic (the loops fly it so: not noise
 where the first prototypes fly as the simulator says, this module spends more simulated time
 on one question: which design *and* setting the simulator says are best. Each evaluation is
 one fresh simulated flight held at one setting for one window (the schedule's settle and
-performance periods: the cost of Eq. 25 over that window), and the search is SciPy's bounded
+performance periods: the performance index J of Eq. 42 over that window), and the search is SciPy's bounded
 Nelder-Mead simplex over design and setting together (in the unit cube), from the best
 simulated design the loop knows and the setting its simulated flight chose. A window that
 does not fly counts as worse than every one that did. The answer is the lowest window
@@ -104,8 +104,8 @@ class SimulatorOptimum:
         return self.store.create_run(self.run_name, {"source": "simulator", "of": self.of})
 
     def result(self) -> dict[str, Any] | None:
-        """The stored answer, ``{"design", "control", "cost", "evaluations"}`` (None: not
-        searched yet)."""
+        """The stored answer, ``{"design", "control", "cost", "evaluations", "wall_time_s"}``
+        (the windows' compute time; None: not searched yet)."""
         run = self._run_id(False)
         if run is None:
             return None
@@ -113,11 +113,13 @@ class SimulatorOptimum:
         if not answer:
             return None
         d = answer[-1].diagnostics
+        windows = self.store.evaluations(run)
         return {
             "design": dict(d["design"]),
             "control": dict(d["control"]),
             "cost": d["cost"],
             "evaluations": d["evaluations"],
+            "wall_time_s": sum(e.wall_time_s or 0.0 for e in windows),
         }
 
     def search(
@@ -219,7 +221,7 @@ class SimulatorOptimum:
             [answer["design"]],
             diagnostics={"iteration": len(known), "kind": _KIND, **answer},
         )
-        return answer
+        return self.result()
 
     def _fly(self, run, k, simulator, point, names_p, names_c, settle_s, perform_s):
         """Fly (and keep) one window at ``point``; its cost, or None where it did not fly."""
