@@ -16,6 +16,7 @@ import sqlite3
 from pathlib import Path
 
 import pytest
+from _simulators import Counting as _Counting
 from typer.testing import CliRunner
 
 from codesign_bo.campaign import Campaign, CampaignSpec
@@ -75,20 +76,6 @@ def first_batch_flown(c: Campaign):
 
 def rows(c: Campaign) -> list[tuple]:
     return [(e.design, e.state.value, e.cost, e.control_best) for e in c.journal.evaluations()]
-
-
-class _Counting:
-    """A simulator that counts its sessions and raises KeyboardInterrupt at session ``stop``."""
-
-    def __init__(self, plant, stop=None):
-        self.plant, self.stop, self.started = plant, stop, 0
-        self.plant_space, self.control_space = plant.plant_space, plant.control_space
-
-    def start(self, design):
-        self.started += 1
-        if self.stop is not None and self.started == self.stop:
-            raise KeyboardInterrupt
-        return self.plant.start(design)
 
 
 class _Grounded(_Counting):

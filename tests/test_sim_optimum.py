@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from _simulators import Counting as _Counting
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -47,20 +48,6 @@ def _window_optimum(plant, a, b):
     """The toy's one-window cost minimized over the setting by a fine scan (the reference)."""
     us = [0.3 + 0.0005 * i for i in range(801)]
     return min(us, key=lambda u: joint_window(plant, {"a": a, "b": b}, {"u": u}, *SCHEDULE)["cost"])
-
-
-class _Counting:
-    """A simulator that counts its sessions and raises KeyboardInterrupt at session ``stop``."""
-
-    def __init__(self, plant, stop=None):
-        self.plant, self.stop, self.started = plant, stop, 0
-        self.plant_space, self.control_space = plant.plant_space, plant.control_space
-
-    def start(self, design):
-        self.started += 1
-        if self.stop is not None and self.started == self.stop:
-            raise KeyboardInterrupt
-        return self.plant.start(design)
 
 
 def test_the_search_finds_the_simulators_optimum_of_design_and_setting():

@@ -141,20 +141,6 @@ class SimulatorOptimum:
         done = self.result()
         if done is not None:
             return done
-        return self._search(
-            simulator, plant_space, control_space, schedule, evaluations, start, scale
-        )
-
-    def _search(
-        self,
-        simulator: Any,
-        plant_space: Space,
-        control_space: Space,
-        schedule: tuple[float, float],
-        evaluations: int,
-        start: Mapping[str, float],
-        scale: float,
-    ) -> dict[str, Any]:
         from scipy.optimize import minimize
 
         settle_s, perform_s = schedule
