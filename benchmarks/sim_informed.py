@@ -630,7 +630,7 @@ def lab_recommendation(results: dict[str, Any], level: str = "default") -> dict[
 
 
 #: The arms of the figure unless ``--figure-arms`` says otherwise: lab-only, the default, sim-only.
-FIGURE_ARMS = ("local-penalization", "ar1-eps01-d48-untrust", "sim-transfer")
+FIGURE_ARMS = ("local-penalization", "ar1-eps01-d48-untrust-opt", "sim-transfer")
 
 
 def plot(

@@ -42,17 +42,20 @@ SOURCES: dict[str, tuple[str, ...]] = {
     "default": (
         "benchmark",
         "sim_informed_default_crash_rows.json",
+        "sim_informed_default_opt.json",
     ),
     "none": (
         "sim_informed_none_crash_rows.json",
         "sim_informed_none_seeds30_59.json",
         "sim_informed_none_seeds60_164.json",
         "sim_informed_none.json",
+        "sim_informed_none_opt.json",
     ),
     "large": (
         "sim_informed_large_crash_rows.json",
         "sim_informed_large_seeds30_59.json",
         "sim_informed_large.json",
+        "sim_informed_large_opt.json",
     ),
 }
 
