@@ -64,7 +64,7 @@ SETTINGS = {
     "ar1-eps01-d48-untrust-opt": "the default (48 first; 12 once they disagree, the "
     "simulator's optimum once they agree)",
     "ar1-eps01-d48-untrust": "48 first, then 12 once they disagree (the default before)",
-    "ar1-eps01": "12 simulated designs first (the default before)",
+    "ar1-eps01": "12 simulated designs first (an earlier default)",
     "ar1-eps01-d48": "48 simulated designs first",
     "ar1-eps01-trust": "12, then 48 once the first prototypes agree",
     "ar1-eps01-opt": "the simulator optimized first",
@@ -90,6 +90,13 @@ def level_runs(level: str) -> list[dict[str, Any]]:
     for source in SOURCES[level]:
         if source == "benchmark":
             runs = si.benchmark_runs(ROOT / "docs" / "benchmark-lab", 4)
+            # the cell ran the default; where its first prototypes disagreed that is also the
+            # run of the default before (nothing searched), which the cell once held
+            runs += [
+                {**r, "arm": UNTRUSTED_SAME}
+                for r in runs
+                if r["arm"] == DEFAULT and (r.get("simulations") or {}).get("trusted") is False
+            ]
         else:
             path = RESULTS / source
             if not path.is_file():
