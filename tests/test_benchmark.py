@@ -435,3 +435,27 @@ def test_a_resumed_cell_whose_strategy_settings_changed_is_refused_by_name(tmp_p
     con.close()
     resumed = _cli(*args, "--resume")
     assert resumed.returncode == 0 and "benchmark: 0 tasks run (1 stored" in resumed.stderr
+
+
+def test_a_stored_task_is_compared_with_the_simulator_keys_added_since_at_what_it_flew(tmp_path):
+    """A sim-transfer task stored before trusted_optimum existed flew what sim-transfer flies
+    today (it never searches the optimum), so its cell resumes; a sim-informed task stored
+    then did not search it either, which the default does today: refused by name."""
+    from codesign_bo.benchmark.problems import load_problem
+    from codesign_bo.benchmark.runner import STORE_NAME, check_settings, strategy_config
+    from codesign_bo.benchmark.tasks import Task
+    from codesign_bo.errors import InvalidInputError
+    from codesign_bo.store import Store
+
+    problem = load_problem("bat-lab", quick=True)
+    tasks = [Task("sim-transfer", 4, 0), Task("sim-informed", 4, 0)]
+    with Store(tmp_path / STORE_NAME) as store:
+        for t in tasks:
+            today = strategy_config(t.strategy, problem)
+            before = today | {
+                "simulator": {k: v for k, v in today["simulator"].items() if k != "trusted_optimum"}
+            }
+            store.create_run(t.name, {"task": t.name, "strategy": before})
+    check_settings(tasks[:1], tmp_path, "bat-lab", quick=True)  # resumes
+    with pytest.raises(InvalidInputError, match=r"simulator\.trusted_optimum"):
+        check_settings(tasks, tmp_path, "bat-lab", quick=True)
