@@ -488,11 +488,7 @@ class NestedCoDesign:
                     best = opt.best[1] if opt.n_complete else None
                     cb.on_iteration(todo[-1].iteration, best)
             status = journal.status()
-            converged, reason = status.converged, status.reason
-            optimum = self._trusted_optimum(store, run_id, search=False)
-            if optimum is not None and self._optimum_flown(store, run_id, optimum):
-                converged, reason = True, OPTIMUM_FLOWN
-            result = self._result(store, run_id, journal.optimizer, converged, reason)
+            result = self._result(store, run_id, journal.optimizer, status.converged, status.reason)
             times["total_s"] = time.perf_counter() - t_start
             result.wall_time_s = times
             return result
@@ -583,20 +579,23 @@ class NestedCoDesign:
         done = [e for e in evals if e.state == EvaluationState.COMPLETE]
         best = min(done, key=lambda e: (e.cost, e.id)) if done else None
         best_cost = best.cost if best else None
+        control = best.control_best if best else None
         se = None
         if self.noise_aware and done:  # the best by the outer GP's posterior mean
             pb = opt.posterior_best()
             best = next(e for e in done if e.id == pb.id)
-            best_cost, se = pb.cost, pb.se
+            best_cost, se, control = pb.cost, pb.se, best.control_best
         history = [e.summary("wall_time_s") for e in evals]
         simulations = None
         optimum = self._trusted_optimum(store, run_id, search=False)
         if optimum is not None:
             lead = self._lead_prototype(done, optimum)
             optimum = {**optimum, "recommended": lead is not None}
-            if lead is not None:  # the simulator's optimum, built and flown as it says
-                best, best_cost = lead, lead.cost
+            if lead is not None:  # the simulator's optimum, built and flown as it says: the
+                # recommendation, at the simulator's setting, and the run's stop
+                best, best_cost, control = lead, lead.cost, dict(optimum["control"])
                 se = (lead.result or {}).get("best_cost_se") if self.noise_aware else None
+                converged, reason = True, OPTIMUM_FLOWN
         if self.simulator is not None:
             flown = [
                 e.result.get("windows_flown")
@@ -624,13 +623,7 @@ class NestedCoDesign:
             evaluations=len(evals),
             failures=sum(e.state == EvaluationState.FAILED for e in evals),
             best_design=best.design if best else None,
-            best_control=(
-                dict(optimum["control"])
-                if optimum is not None and optimum["recommended"]
-                else best.control_best
-                if best
-                else None
-            ),
+            best_control=control,
             best_cost=best_cost,
             converged=converged,
             stop_reason=reason,

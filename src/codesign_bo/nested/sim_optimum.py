@@ -151,7 +151,6 @@ class SimulatorOptimum:
         # the windows flown so far, by point: a resumed search asks the same points in the
         # same order (the simulator is deterministic) and flies only those it has not
         known = {self._key(p): c for p, c in self._rows(run, names_p, names_c)}
-        cap = [math.inf]
 
         def cost(u: Any) -> float:
             point = joint.from_unit(u)
@@ -163,10 +162,11 @@ class SimulatorOptimum:
                     run, len(known), simulator, point, names_p, names_c, settle_s, perform_s
                 )
             c = known[key]
-            flown = [v for v in known.values() if v is not None]
+            if c is not None:
+                return c
             # a body that does not fly: worse than every one that did
-            cap[0] = max(flown) + abs(max(flown)) + 1.0 if flown else 1.0
-            return cap[0] if c is None else c
+            flown = [v for v in known.values() if v is not None]
+            return max(flown) + abs(max(flown)) + 1.0 if flown else 1.0
 
         x0 = joint.to_unit(start)
         simplex = [x0] + [self._step(x0, i, scale) for i in range(joint.dim)]
